@@ -47,15 +47,19 @@ class Gains(NamedTuple):
 _DEFAULTS = {
     # Pure inversion (SPEC section 5): the helicopter gets delta_newref = delta_ref.
     "paper": Gains(1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0),
-    # Eq. 11/12 word for word: the helicopter gets PID(delta_ref - (F1 + F2), ...). The only
-    # gains that give a sane command map the thrust sum back to stick radians:
-    # k_coll = -theta_hover/(m_s g_s) makes the stick sigma_coll (F1 + F2) - sigma_coll
-    # delta_ref ~ the scaled emulator command. Roll: k_roll = 0 leaves the roll stick at zero
-    # (feeding the double integral of N in as a stick would roll the helicopter away).
-    "literal": Gains(-3.1629147128845596e-05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    # Model following: delta_newref + PID(h_s - h_h), PID(phi_s - phi_h). Hand-set by loop
-    # shaping on the Eq. 8/9 linear models: height loop crossover ~2.5 rad/s, roll ~4 rad/s.
-    "feedback": Gains(0.02, 0.012, 0.004, 0.6, 0.12, 0.1, 0.0, 0.0),
+    # Eq. 11/12 word for word: the helicopter gets PID(delta_ref - (F1 + F2), delta_rollref -
+    # I2) with Eq. 10 unscaled. With the paper preset's constants: k_coll = -theta_hover /
+    # (m_s g_s) maps the thrust sum to the hover collective (stick = sigma_coll (F1 + F2) -
+    # sigma_coll delta_ref); kd_roll = -(k13 / k12) arm / ixx_s turns d(I2)/dt = I1 into the
+    # roll stick that gives the helicopter the spacecraft's roll rate (Eq. 9 in steady state).
+    # Nothing in this law sees the helicopter's state or its drag: see the README.
+    "literal": Gains(-3.162913327324264e-05, 0.0, 0.0, 0.0, -4.465116279069767e-04, 0.0, 0.0,
+                     0.0),
+    # Model following: delta_newref + PID(h_s - h_h), PID(phi_s - phi_h). Hand-set on the
+    # Eq. 8/9 linear models: height loop 117 (kd s^2 + kp s + ki) / (s^2 (s + 0.68)) crosses
+    # over near 117 kd = 4.7 rad/s (actuator phase there ~ -26 deg); roll loop zeros at
+    # 0.5 / 2.5 rad/s, crossover ~ k12 kd = 17 rad/s, far below the 314 rad/s Nyquist rate.
+    "feedback": Gains(0.1, 0.04, 0.05, 1.0, 0.2, 0.5, 0.0, 0.0),
 }
 
 
