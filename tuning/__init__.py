@@ -1,0 +1,1 @@
+"""Gradient tuning of the emulator gains (see tuning.tune)."""
