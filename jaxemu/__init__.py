@@ -14,7 +14,8 @@ from .spacecraft import (SpacecraftState, SpacecraftOutput, spacecraft_dynamics,
                          spacecraft_acceleration_z)
 from .helicopter import (HelicopterState, Sticks, helicopter_dynamics, helicopter_init,
                          helicopter_step, rotor_thrust, transfer_functions)
-from .emulator import (Gains, default_gains, MODES, INVERSIONS, reference_sticks,
+from .emulator import (Gains, default_gains, MODES, INVERSIONS, REFERENCES, reference_sticks,
+                       spacecraft_reference_sticks,
                        theta_reference, emulator_scalings, EmulatorState, EmulatorInput,
                        EmulatorOutput, PIDState, emulator_init, emulator_step)
 from .simulate import (Rollout, TrackingErrors, LoopState, simulate, tracking_errors,

@@ -13,14 +13,19 @@ import jax
 import jax.numpy as jnp
 
 from .params import Params
+from .spacecraft import clip_thrust, spacecraft_dynamics
 from .trajectory import Trajectory
 
-__all__ = ["Gains", "default_gains", "MODES", "INVERSIONS", "reference_sticks", "theta_reference",
+__all__ = ["Gains", "default_gains", "MODES", "INVERSIONS", "REFERENCES", "reference_sticks",
+           "theta_reference", "spacecraft_reference_sticks", "check_reference",
            "emulator_scalings", "PIDState", "EmulatorState", "EmulatorInput", "EmulatorOutput",
            "emulator_init", "emulator_step", "check_mode", "check_inversion"]
 
 MODES = ("paper", "literal", "feedback")
 INVERSIONS = ("linear", "coupled")
+#: What the reference sticks invert: "desired" (SPEC section 5, the paper's) or "spacecraft"
+#: (beyond SPEC: the spacecraft's simulated state, see `spacecraft_reference_sticks`).
+REFERENCES = ("desired", "spacecraft")
 
 
 class Gains(NamedTuple):
@@ -75,9 +80,23 @@ def check_inversion(inversion) -> str:
     return inversion
 
 
+def check_reference(reference) -> str:
+    if reference not in REFERENCES:
+        raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
+    return reference
+
+
 def default_gains(mode: str = "paper") -> Gains:
     """Starting gains per mode: `paper` is pure inversion (k_coll = k_roll = 1, others 0)."""
     return _DEFAULTS[check_mode(mode)]
+
+
+def _theta(dh, d2h, phi, model: Params, inversion: str):
+    acc = d2h - model.z_w * dh
+    if inversion == "linear":
+        return model.theta_hover + acc / model.z_theta
+    gamma = model.m_h * (model.g_h + acc) / jnp.cos(phi)
+    return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
 
 
 def theta_reference(traj: Trajectory, t, model: Params, inversion: str = "linear"):
@@ -87,11 +106,7 @@ def theta_reference(traj: Trajectory, t, model: Params, inversion: str = "linear
     coupled: Gamma_ref = m_h (g_h + d2h_d - z_w dh_d) / cos(phi_d), Eq. 7 solved for theta0.
     """
     hd = traj.height(t)
-    acc = hd.d2h - model.z_w * hd.dh
-    if inversion == "linear":
-        return model.theta_hover + acc / model.z_theta
-    gamma = model.m_h * (model.g_h + acc) / jnp.cos(traj.roll(t).phi)
-    return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
+    return _theta(hd.dh, hd.d2h, traj.roll(t).phi, model, inversion)
 
 
 def reference_sticks(traj: Trajectory, t, model: Params, inversion: str = "linear"):
@@ -112,6 +127,41 @@ def reference_sticks(traj: Trajectory, t, model: Params, inversion: str = "linea
     coll = (d2th + model.act_a1 * dth + model.act_a0 * th) / model.act_b0
     rd = traj.roll(t)
     roll = (rd.d2phi + model.k13 * rd.dphi) / model.k12
+    return coll, roll
+
+
+def spacecraft_reference_sticks(x_s, t, params: Params, controller, model: Params,
+                                inversion: str = "linear"):
+    """Reference sticks along the spacecraft's simulated state (beyond SPEC; off by default).
+
+    The same inversion as `reference_sticks`, but of the spacecraft's own motion instead of
+    the desired trajectory: the emulator runs beside the spacecraft simulation, so it knows
+    x_s and the closed-loop vector field F(x, t) = f(x, clip(controller(t, x)), params). The
+    time derivatives of h_s (up to the 4th, needed by theta_ref'') and of theta_ref are exact
+    Lie derivatives along F, by nested `jax.jvp`; roll uses p_s and dp_s/dt = L / ixx_s.
+    This is what a feed-forward on the desired trajectory cannot see: the spacecraft's own
+    deviation from it (transients of Eq. 6, thrust limits, a landing algorithm under test).
+    """
+    check_inversion(inversion)
+    t = jnp.asarray(t, dtype=jnp.result_type(float))
+
+    def field(x, s):
+        f1, f2 = clip_thrust(*controller(s, x, params), params)
+        return spacecraft_dynamics(x, (f1, f2), params)
+
+    def along(g):
+        """d/dt of g(x(t), t) along the closed loop."""
+        return lambda x, s: jax.jvp(g, (x, s), (field(x, s), jnp.ones_like(s)))[1]
+
+    dh = lambda x, s: field(x, s).h
+    d2h = along(dh)
+    theta = lambda x, s: _theta(dh(x, s), d2h(x, s), x.phi, model, inversion)
+    dtheta = along(theta)
+    d2theta = along(dtheta)
+    coll = (d2theta(x_s, t) + model.act_a1 * dtheta(x_s, t)
+            + model.act_a0 * theta(x_s, t)) / model.act_b0
+    fx = field(x_s, t)
+    roll = (fx.p + model.k13 * fx.phi) / model.k12
     return coll, roll
 
 

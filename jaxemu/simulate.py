@@ -10,8 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .emulator import (EmulatorInput, Gains, check_inversion, check_mode, emulator_init,
-                       emulator_step, reference_sticks)
+from .emulator import (EmulatorInput, Gains, check_inversion, check_mode, check_reference,
+                       emulator_init, emulator_step, reference_sticks,
+                       spacecraft_reference_sticks)
 from .helicopter import HelicopterState, Sticks, helicopter_init, helicopter_step
 from .params import Params, is_concrete, validate_params
 from .spacecraft import SpacecraftState, spacecraft_init, spacecraft_step, trajectory_controller
@@ -104,22 +105,27 @@ class _HeldTrajectory(NamedTuple):
 
 
 def make_closed_loop_step(gains: Gains, params: Params, model: Params, controller: Callable, *,
-                          dt: float, mode: str, saturate: bool):
+                          dt: float, mode: str, saturate: bool, reference: str = "desired",
+                          inversion: str = "linear"):
     """The composed scan body `(LoopState, (t, coll_ref, roll_ref)) -> (LoopState, outputs)`.
 
     Order at step k (SPEC section 6): thrusts from the controller (clipped), emulator signals,
-    PID and sticks, then RK4 of both plants over [t_k, t_k + dt] with inputs held.
+    PID and sticks, then RK4 of both plants over [t_k, t_k + dt] with inputs held. With
+    `reference="spacecraft"` the xs reference sticks are ignored and recomputed from x_s.
     """
     def step(carry: LoopState, xs):
         x_s, x_h, emu = carry
         t, coll_ref, roll_ref = xs
+        if reference == "spacecraft":
+            coll_ref, roll_ref = spacecraft_reference_sticks(x_s, t, params, controller, model,
+                                                             inversion)
         x_s_next, sc = spacecraft_step(x_s, t, params, dt=dt, controller=controller)
         inp = EmulatorInput(coll_ref, roll_ref, sc.f1, sc.f2, sc.d2z, x_s.h, x_s.phi,
                             x_h.h, x_h.phi)
         emu_next, eo = emulator_step(emu, inp, gains, model, dt=dt, mode=mode,
                                      saturate=saturate, plant=params)
         x_h_next, _ = helicopter_step(x_h, Sticks(eo.coll, eo.roll), params, dt=dt)
-        return LoopState(x_s_next, x_h_next, emu_next), (x_s, x_h, sc, eo)
+        return LoopState(x_s_next, x_h_next, emu_next), (x_s, x_h, sc, eo, coll_ref, roll_ref)
 
     return step
 
@@ -150,7 +156,7 @@ def _append(traj_k, last):
 
 
 def _simulate_one(traj, gains, params, model, controller, *, dt, n, mode, saturate, inversion,
-                  checkpoint):
+                  checkpoint, reference):
     k = jnp.arange(n + 1)
     dtype = jnp.result_type(float)
     t_all = k.astype(dtype) * dt
@@ -159,13 +165,18 @@ def _simulate_one(traj, gains, params, model, controller, *, dt, n, mode, satura
     desired = _HeldTrajectory(traj, (n_own + 0.5) * dt)
     ctrl = trajectory_controller(desired) if controller is None else controller
     t = t_all[:-1]
-    coll_ref, roll_ref = reference_sticks(desired, t, model, inversion)
+    if reference == "desired":
+        coll_ref, roll_ref = reference_sticks(desired, t, model, inversion)
+    else:
+        coll_ref = roll_ref = jnp.zeros_like(t)
 
     x_s0 = spacecraft_init(traj, params)
     x_h0 = helicopter_init(x_s0.h, x_s0.phi, params)
     carry0 = LoopState(x_s0, x_h0, emulator_init(x_s0.h))
-    step = make_closed_loop_step(gains, params, model, ctrl, dt=dt, mode=mode, saturate=saturate)
-    last, (xs_k, xh_k, sc, eo) = _scan(step, carry0, _Inputs(t, coll_ref, roll_ref), n, checkpoint)
+    step = make_closed_loop_step(gains, params, model, ctrl, dt=dt, mode=mode, saturate=saturate,
+                                 reference=reference, inversion=inversion)
+    last, (xs_k, xh_k, sc, eo, coll_ref, roll_ref) = _scan(
+        step, carry0, _Inputs(t, coll_ref, roll_ref), n, checkpoint)
     x_s = _append(xs_k, last.spacecraft)
     x_h = _append(xh_k, last.helicopter)
 
@@ -186,13 +197,14 @@ def _simulate_one(traj, gains, params, model, controller, *, dt, n, mode, satura
         valid=valid, diverged=diverged, spacecraft=x_s, helicopter=x_h)
 
 
-_STATIC = ("controller", "dt", "n", "mode", "saturate", "inversion", "checkpoint")
+_STATIC = ("controller", "dt", "n", "mode", "saturate", "inversion", "checkpoint", "reference")
 _simulate_jit = jax.jit(_simulate_one, static_argnames=_STATIC)
 
 
-def _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint):
+def _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint, reference):
     check_mode(mode)
     check_inversion(inversion)
+    check_reference(reference)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (
             math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive finite Python float (s), got {dt!r}")
@@ -210,7 +222,8 @@ def _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint
 def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = 0.01,
              mode: str = "paper", saturate: bool = True, inversion: str = "linear",
              controller: Callable | None = None, model: Params | None = None,
-             n_steps: int | None = None, checkpoint: int | None = None) -> Rollout:
+             n_steps: int | None = None, checkpoint: int | None = None,
+             reference: str = "desired") -> Rollout:
     """Fly the closed loop along `traj` (SPEC sections 2-7) and return the `Rollout`.
 
     Args:
@@ -230,8 +243,11 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = 0.01
         `valid = False` (its desired trajectory is held at its end there).
       checkpoint: if set, rematerialise the scan in segments of this many steps
         (`jax.checkpoint`): memory of a gradient grows with n/checkpoint, not n.
+      reference: what the reference sticks invert: "desired" (SPEC section 5) or "spacecraft"
+        (beyond SPEC, off by default: the spacecraft's simulated state, exact derivatives by
+        `jax.jvp`; see `spacecraft_reference_sticks`).
     """
-    _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint)
+    _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint, reference)
     if not isinstance(traj, Trajectory):
         raise TypeError(f"traj must be a jaxemu.Trajectory, got {type(traj).__name__}")
     if not isinstance(gains, Gains):
@@ -246,7 +262,7 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = 0.01
         if n_steps < 1:
             raise ValueError(f"traj.tf must be at least dt/2 = {dt / 2} s, got {traj.tf!r}")
     kw = dict(dt=float(dt), n=int(n_steps), mode=mode, saturate=saturate, inversion=inversion,
-              checkpoint=checkpoint)
+              checkpoint=checkpoint, reference=reference)
     shape = traj.shape
     if shape == ():
         return _simulate_jit(traj, gains, params, model, controller, **kw)

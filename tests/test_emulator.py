@@ -138,3 +138,40 @@ def test_coupled_equals_linear_at_zero_roll(x64, params):
 def test_bad_static_options(params, call, match):
     with pytest.raises(ValueError, match=match):
         call(params)
+
+
+@pytest.mark.parametrize("t0", [0.0, 0.7, 3.0])
+def test_spacecraft_reference_uses_exact_derivatives_of_its_motion(x64, params, t0):
+    """reference="spacecraft": the Lie derivatives by nested jvp equal the derivatives of the
+    continuous closed-loop spacecraft motion (solve_ivp, rtol 1e-12, then a polynomial fit)."""
+    from scipy.integrate import solve_ivp
+    tr = je.paper_trial(1)
+    ctrl = je.trajectory_controller(tr)
+
+    def rhs(t, x):
+        s = je.SpacecraftState(*x)
+        f = je.spacecraft_dynamics(s, ctrl(t, s, params), params)
+        return np.array([float(v) for v in f])
+
+    x0 = np.array([float(v) for v in je.spacecraft_init(tr, params)])
+    sol = solve_ivp(rhs, (0.0, 3.2), x0, method="DOP853", rtol=1e-13, atol=1e-13,
+                    dense_output=True)
+    lo = max(t0 - 0.1, 0.0)
+    tau = np.linspace(lo, lo + 0.2, 81)
+    h = sol.sol(tau)[0]
+    poly = np.polynomial.Polynomial.fit(tau - t0, h, 9)
+    dh, d2h, d3h, d4h = (float(poly.deriv(k)(0.0)) for k in (1, 2, 3, 4))
+    th = params.theta_hover + (d2h - params.z_w * dh) / params.z_theta
+    dth = (d3h - params.z_w * d2h) / params.z_theta
+    d2th = (d4h - params.z_w * d3h) / params.z_theta
+    expect = (d2th + 21 * dth + 225 * th) / 225
+    xs = je.SpacecraftState(*sol.sol(t0))
+    coll, roll = je.spacecraft_reference_sticks(xs, t0, params, ctrl, params, "linear")
+    assert float(coll) == pytest.approx(float(expect), rel=1e-6, abs=1e-7)
+    fx = rhs(t0, sol.sol(t0))
+    assert float(roll) == pytest.approx((fx[3] + 8 * fx[2]) / 86, rel=1e-9)
+
+
+def test_bad_reference_option(params):
+    with pytest.raises(ValueError, match="reference must be one of"):
+        je.simulate(je.paper_trial(1), je.default_gains(), params, reference="truth")

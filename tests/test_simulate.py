@@ -223,3 +223,15 @@ def test_bad_positional_arguments(params):
         je.simulate(je.paper_trial(1), je.default_gains(), je.Params(m_h=-1.0))
     with pytest.raises(ValueError, match="n_steps must be given"):
         jax.jit(lambda tr: je.simulate(tr, je.default_gains(), params).z_h)(je.paper_trial(1))
+
+
+@pytest.mark.parametrize("mode", ["paper", "feedback"])
+def test_spacecraft_reference_option_removes_the_guidance_deviation(params, mode):
+    """Beyond SPEC: inverting the spacecraft's own motion (plus the coupled inversion) removes
+    the error a feed-forward on the desired trajectory cannot see. Off by default."""
+    tr = je.paper_trial(2)
+    base = je.tracking_errors(je.simulate(tr, je.default_gains(mode), params, mode=mode))
+    opt = je.tracking_errors(je.simulate(tr, je.default_gains(mode), params, mode=mode,
+                                         inversion="coupled", reference="spacecraft"))
+    assert float(opt.max_ez) < 0.3 * float(base.max_ez)
+    assert float(opt.max_ephi) < 0.3 * float(base.max_ephi)
