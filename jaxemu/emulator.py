@@ -206,6 +206,7 @@ class EmulatorOutput(NamedTuple):
     coll_newref: Any  # Eq. 15
     roll_newref: Any  # Eq. 16
     saturated: Any    # True when a stick was clipped at this step
+    excess: Any       # |command - applied| summed over both sticks [rad] (0 when not clipped)
 
 
 def emulator_init(like=0.0) -> EmulatorState:
@@ -253,11 +254,13 @@ def emulator_step(state: EmulatorState, inputs: EmulatorInput, gains: Gains, mod
     if saturate:
         coll_c = jnp.clip(coll, plant.coll_min, plant.coll_max)
         roll_c = jnp.clip(roll, plant.roll_min, plant.roll_max)
+        excess = jnp.abs(coll - coll_c) + jnp.abs(roll - roll_c)
         sat = (coll_c != coll) | (roll_c != roll)
         coll, roll = coll_c, roll_c
     else:
         sat = jnp.zeros(jnp.shape(coll), bool)
+        excess = 0.0 * coll
     u = inputs.f1 - inputs.f2
     new = EmulatorState(state.i1 + u * dt, state.i2 + state.i1 * dt + u * dt**2 / 2,
                         pid_coll, pid_roll)
-    return new, EmulatorOutput(coll, roll, coll_emu, roll_emu, coll_new, roll_new, sat)
+    return new, EmulatorOutput(coll, roll, coll_emu, roll_emu, coll_new, roll_new, sat, excess)

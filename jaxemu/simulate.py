@@ -19,6 +19,7 @@ from .spacecraft import SpacecraftState, spacecraft_init, spacecraft_step, traje
 from .trajectory import HeightSample, RollSample, Trajectory
 
 __all__ = ["Rollout", "TrackingErrors", "simulate", "tracking_errors", "n_steps_for",
+           "check_simulate_options",
            "DIVERGE_POSITION", "DIVERGE_ROLL", "make_closed_loop_step", "LoopState"]
 
 #: A rollout is flagged `diverged` when a state is non-finite, or when |z| or |y| of either
@@ -50,6 +51,7 @@ class Rollout(NamedTuple):
     delta_coll_emu: Any     # Eq. 10 emulator commands (scaled as the mode says)
     delta_roll_emu: Any
     saturated: Any          # a stick was clipped at this step (n samples)
+    stick_excess: Any       # |command - applied| of both sticks [rad] (n), for soft penalties
     valid: Any              # sample belongs to this trajectory's own [0, tf] (n + 1)
     diverged: Any           # non-finite or out-of-bound state among the valid samples
     spacecraft: SpacecraftState  # full states (n + 1 samples)
@@ -194,6 +196,7 @@ def _simulate_one(traj, gains, params, model, controller, *, dt, n, mode, satura
         delta_collref=coll_ref, delta_rollref=roll_ref,
         delta_coll_newref=eo.coll_newref, delta_roll_newref=eo.roll_newref,
         delta_coll_emu=eo.coll_emu, delta_roll_emu=eo.roll_emu, saturated=eo.saturated,
+        stick_excess=eo.excess,
         valid=valid, diverged=diverged, spacecraft=x_s, helicopter=x_h)
 
 
@@ -201,7 +204,9 @@ _STATIC = ("controller", "dt", "n", "mode", "saturate", "inversion", "checkpoint
 _simulate_jit = jax.jit(_simulate_one, static_argnames=_STATIC)
 
 
-def _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint, reference):
+def check_simulate_options(dt, n_steps, mode, saturate, inversion, controller, checkpoint,
+                           reference):
+    """Validate simulate's static options eagerly; ValueError/TypeError naming the option."""
     check_mode(mode)
     check_inversion(inversion)
     check_reference(reference)
@@ -247,7 +252,7 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = 0.01
         (beyond SPEC, off by default: the spacecraft's simulated state, exact derivatives by
         `jax.jvp`; see `spacecraft_reference_sticks`).
     """
-    _check_static(dt, n_steps, mode, saturate, inversion, controller, checkpoint, reference)
+    check_simulate_options(dt, n_steps, mode, saturate, inversion, controller, checkpoint, reference)
     if not isinstance(traj, Trajectory):
         raise TypeError(f"traj must be a jaxemu.Trajectory, got {type(traj).__name__}")
     if not isinstance(gains, Gains):

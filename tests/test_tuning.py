@@ -1,0 +1,200 @@
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxemu as je
+from tuning import batches, evaluate, gainsfile, optim
+from tuning.batches import Ranges
+from tuning.loss import LossConfig, batch_loss
+from tuning.tune import TuneConfig, main, tune
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = Ranges(z0=(-25.0, -10.0), phi0=(-0.4, 0.4), tf=(3.0, 3.0))
+
+
+def _cfg(**kw):
+    base = dict(mode="paper", steps=6, batch=4, ranges=SMALL, checkpoint_every=2, seed=3)
+    base.update(kw)
+    return TuneConfig(**base)
+
+
+def test_random_batch_is_feasible_deterministic_and_heldout_disjoint():
+    r = Ranges()
+    a = batches.random_batch(jax.random.PRNGKey(1), 50, r)
+    b = batches.random_batch(jax.random.PRNGKey(1), 50, r)
+    z0, phi0, tf = batches.as_arrays(a)
+    assert len(z0) == 50 and np.all(6 * np.abs(z0) / tf**2 <= 12 + 1e-9)
+    assert np.all((z0 >= -300) & (z0 <= -30) & (tf >= 8) & (tf <= 20))
+    np.testing.assert_array_equal(z0, batches.as_arrays(b)[0])
+    g = batches.grid_batch(r, (3, 3, 3))
+    h = batches.heldout_batch(r, g, shape=(3, 3, 3))
+    G, H = np.stack(batches.as_arrays(g), 1), np.stack(batches.as_arrays(h), 1)
+    assert not np.any(np.all(np.isclose(G[:, None], H[None]), -1))
+    with pytest.raises(ValueError, match="too few feasible"):
+        batches.random_batch(jax.random.PRNGKey(0), 4, Ranges(z0=(-300, -290), tf=(8, 8), amax=1))
+
+
+@pytest.mark.parametrize("mode", je.MODES)
+def test_curvature_scales_match_the_loss_curvature(x64, mode):
+    b = batches.random_batch(jax.random.PRNGKey(0), 3, SMALL)
+    p = je.paper_params()
+    f = lambda v: batch_loss(je.Gains(*(v[i] for i in range(8))), b, p, LossConfig(), mode=mode,
+                             n_steps=300, options={})[0]
+    g0 = je.default_gains(mode)
+    s = optim.curvature_scales(f, g0, mode)
+    v0 = jnp.asarray(np.asarray(g0, float))
+    i = 3 if mode != "literal" else 0
+    # second difference over a tenth of the scale: H_ii (s_i / 10)^2 = L0 / 100
+    e = jnp.zeros(8).at[i].set(s[i] / 10)
+    second = float(f(v0 + e) + f(v0 - e) - 2 * f(v0))
+    assert second == pytest.approx(float(f(v0)) / 100, rel=0.05)
+
+
+def test_loss_decreases_on_a_tiny_batch(tmp_path):
+    p = tune(_cfg(steps=8), str(tmp_path / "g.json"), progress=False)
+    h = p["loss_history"]
+    assert len(h) == 8 and h[-1] < 0.9 * _start_loss(_cfg())
+    assert p["rejected_steps"] == 0
+
+
+def _start_loss(cfg):
+    from tuning.tune import training_batch
+    tr = training_batch(cfg)
+    return float(batch_loss(je.default_gains(cfg.mode), tr, je.paper_params(), cfg.loss,
+                            mode=cfg.mode, n_steps=300, options=cfg.options)[0])
+
+
+def test_guard_rejects_a_planted_nan_step_and_cuts_the_rate(tmp_path):
+    calls = {"n": 0}
+
+    def plant(vg):
+        def wrapped(theta):
+            calls["n"] += 1
+            (loss, div), grad = vg(theta)
+            if calls["n"] == 3:      # the 2nd proposed step
+                return (loss * jnp.nan, div), grad
+            return (loss, div), grad
+        return wrapped
+
+    out = str(tmp_path / "g.json")
+    p = tune(_cfg(steps=5), out, progress=False, wrap_value_and_grad=plant)
+    assert p["rejected_steps"] == 1
+    assert all(np.isfinite(v) for v in p["gains"].values())
+    assert np.isfinite(p["loss_history"]).all()
+    assert p["loss_history"][1] == p["loss_history"][0]      # the rejected step kept the point
+    lr = -np.asarray(p["checkpoint"]["opt_state"]["leaves"][-1])
+    assert float(lr) == pytest.approx(0.5 * 0.1)
+
+
+def test_guard_rejects_a_diverged_rollout(tmp_path):
+    def plant(vg):
+        def wrapped(theta):
+            (loss, div), grad = vg(theta)
+            return (loss, jnp.logical_or(div, theta[0] > -1e9)), grad   # always diverged
+        return wrapped
+    with pytest.raises(ValueError, match="diverged"):
+        tune(_cfg(steps=2), str(tmp_path / "g.json"), progress=False, wrap_value_and_grad=plant)
+
+
+@pytest.mark.parametrize("protocol", ["joint", "paper"])
+def test_resume_ends_bit_for_bit_where_an_uninterrupted_run_ends(tmp_path, protocol):
+    cfg = _cfg(steps=6, protocol=protocol)
+    full = tune(cfg, str(tmp_path / "full.json"), progress=False)
+    part = str(tmp_path / "part.json")
+    tune(cfg, part, progress=False, stop_after=3)
+    mid = json.load(open(part))
+    assert mid["checkpoint"]["step"] == 3 and not mid["checkpoint"]["done"]
+    resumed = tune(cfg, part, progress=False, resume=True)
+    assert resumed["gains"] == full["gains"]
+    assert resumed["loss_history"] == full["loss_history"]
+    assert resumed["checkpoint"]["opt_state"] == full["checkpoint"]["opt_state"]
+
+
+def test_resume_refuses_another_configuration(tmp_path):
+    out = str(tmp_path / "g.json")
+    tune(_cfg(steps=2), out, progress=False)
+    with pytest.raises(ValueError, match="different configuration"):
+        tune(_cfg(steps=3), out, progress=False, resume=True)
+
+
+def test_gains_file_round_trips(tmp_path):
+    out = str(tmp_path / "g.json")
+    p = tune(_cfg(steps=2, options={"inversion": "coupled", "saturate": True}), out,
+             progress=False)
+    gf = gainsfile.read_gains_file(out)
+    assert gf["gains"] == je.Gains(*(p["gains"][k] for k in je.Gains._fields))
+    assert gf["options"] == {"inversion": "coupled"}          # only non-defaults recorded
+    assert gf["mode"] == "paper" and gf["protocol"] == "joint" and "versions" in gf
+    assert TuneConfig.from_dict(gf["config"]) == _cfg(steps=2, options={"inversion": "coupled"})
+
+
+@pytest.mark.parametrize("content, match", [
+    ("{not json", "not valid JSON"),
+    ('{"mode": "paper"}', "no 'gains'"),
+    ('{"mode": "paper", "gains": {"k_coll": 1}}', "gains lack"),
+    ('{"mode": "fly", "gains": ' + json.dumps(dict.fromkeys(je.Gains._fields, 0.0)) + '}', "mode"),
+    ('{"mode": "paper", "options": {"warp": 1}, "gains": '
+     + json.dumps(dict.fromkeys(je.Gains._fields, 0.0)) + '}', "unknown simulate option"),
+])
+def test_bad_gains_files(tmp_path, content, match):
+    f = tmp_path / "bad.json"
+    f.write_text(content)
+    with pytest.raises(gainsfile.GainsFileError, match=match):
+        gainsfile.read_gains_file(str(f))
+    assert main_eval([str(f)]) == 2
+
+
+def main_eval(argv):
+    return evaluate.main(argv)
+
+
+def test_evaluate_reproduces_tracking_errors_for_pure_inversion(tmp_path):
+    gfile = tmp_path / "inv.json"
+    gainsfile.write_json_atomic(str(gfile), {
+        "gains": dict(zip(je.Gains._fields, map(float, je.default_gains("paper")))),
+        "mode": "paper", "options": {"inversion": "coupled"}})
+    csv = tmp_path / "cases.csv"
+    csv.write_text("z0,phi0,tf\n-150,0.3141592653589793,10\n-75,0.6283185307179586,10\n-40,0,8\n")
+    out = tmp_path / "res.json"
+    assert evaluate.main([str(gfile), "--cases", str(csv), "--json", str(out)]) == 0
+    res = json.load(open(out))
+    assert [c["z0"] for c in res["cases"]] == [-150, -75, -40]
+    for c in res["cases"]:
+        r = je.simulate(je.landing_trajectory(c["z0"], c["phi0"], c["tf"]), je.default_gains("paper"),
+                        je.paper_params(), inversion="coupled")
+        e = je.tracking_errors(r)
+        assert c["max_ez"] == pytest.approx(float(e.max_ez), rel=1e-4)
+        assert c["rms_ephi"] == pytest.approx(float(e.rms_ephi), rel=1e-4, abs=1e-6)
+        assert c["diverged"] is False
+    assert res["summary"]["max_ez"] == pytest.approx(max(c["max_ez"] for c in res["cases"]))
+
+
+def test_cli_help_and_a_three_step_run(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "tuning.tune", "--help"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "--protocol" in r.stdout and "--resume" in r.stdout
+    out = tmp_path / "g.json"
+    rc = main(["--steps", "3", "--batch", "3", "--z0", "-25", "-10", "--tf", "3", "3",
+               "--out", str(out), "--no-progress"])
+    assert rc == 0
+    p = json.load(open(out))
+    assert len(p["loss_history"]) == 3 and "evaluation" in p
+    assert (tmp_path / "g_loss.png").stat().st_size > 10_000
+    assert (tmp_path / "g_worst.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("argv", [["--mode", "fast"], ["--steps", "0"], ["--steps", "x"],
+                                  ["--z0", "-10", "-50"], ["--lr", "-1"], ["--resume",
+                                  "--out", "/nonexistent/g.json"]])
+def test_cli_bad_arguments_exit_2(argv, capsys):
+    try:
+        rc = main(argv + ["--no-progress"])
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2

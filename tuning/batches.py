@@ -1,0 +1,135 @@
+"""Batches of landing trajectories for tuning: ranges of z0, phi0, tf, feasible ones only.
+
+A cubic descent of |z0| metres in tf seconds needs a peak acceleration of 6 |z0| / tf^2
+(Eq. 1 at t = 0 and t = tf); trajectories above `amax` are dropped.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+
+import jax
+import numpy as np
+
+import jaxemu as je
+
+__all__ = ["Ranges", "default_ranges", "feasible", "random_batch", "grid_batch",
+           "heldout_batch", "read_cases", "as_arrays"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Ranges:
+    """Closed ranges [lo, hi] of z0 [m] (positive down, so negative), phi0 [rad], tf [s], and
+    the largest allowed peak acceleration amax [m/s^2] (6 |z0| / tf^2 <= amax)."""
+    z0: tuple = (-300.0, -30.0)
+    phi0: tuple = (-math.pi / 5, math.pi / 5)
+    tf: tuple = (8.0, 20.0)
+    amax: float = 12.0
+
+    def __post_init__(self):
+        for name in ("z0", "phi0", "tf"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                raise ValueError(f"{name} range must be finite with lo <= hi, got {(lo, hi)}")
+        if self.tf[0] <= 0:
+            raise ValueError(f"tf range must be > 0 s, got {self.tf}")
+        if not self.amax > 0:
+            raise ValueError(f"amax must be > 0 m/s^2, got {self.amax}")
+
+    def to_dict(self):
+        return {"z0": list(self.z0), "phi0": list(self.phi0), "tf": list(self.tf),
+                "amax": self.amax}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(tuple(d["z0"]), tuple(d["phi0"]), tuple(d["tf"]), float(d["amax"]))
+
+
+def default_ranges(mode: str) -> Ranges:
+    """`feedback`: z0 in [-300, -30] m, phi0 in [-pi/5, pi/5], tf in [8, 20] s. `paper` and
+    `literal` (the paper's setting): tf = 10 s, z0 in [-200, -50] m."""
+    je.emulator.check_mode(mode)
+    if mode == "feedback":
+        return Ranges()
+    return Ranges(z0=(-200.0, -50.0), tf=(10.0, 10.0))
+
+
+def feasible(z0, tf, amax: float):
+    return 6.0 * np.abs(np.asarray(z0)) / np.asarray(tf) ** 2 <= amax + 1e-12
+
+
+def _traj(z0, phi0, tf) -> je.Trajectory:
+    return je.landing_trajectory(np.asarray(z0, float), np.asarray(phi0, float),
+                                 np.asarray(tf, float))
+
+
+def as_arrays(traj: je.Trajectory):
+    """(z0, phi0, tf) of a batch as float64 NumPy arrays."""
+    return tuple(np.asarray(getattr(traj, k), float).reshape(-1) for k in ("z0", "phi0", "tf"))
+
+
+def random_batch(key, n: int, ranges: Ranges) -> je.Trajectory:
+    """`n` feasible trajectories drawn uniformly from `ranges` with the explicit `key`
+    (rejection sampling; deterministic for a given key)."""
+    if n < 1:
+        raise ValueError(f"batch size must be >= 1, got {n}")
+    out = [np.zeros(0)] * 3
+    for _ in range(50):
+        if out[0].size >= n:
+            break
+        key, sub = jax.random.split(key)
+        u = np.asarray(jax.random.uniform(sub, (3, 4 * n), dtype=np.float32), float)
+        draw = [lo + (hi - lo) * ui for (lo, hi), ui in zip((ranges.z0, ranges.phi0, ranges.tf), u)]
+        ok = feasible(draw[0], draw[2], ranges.amax)
+        out = [np.concatenate([o, d[ok]]) for o, d in zip(out, draw)]
+    if out[0].size < n:
+        raise ValueError(f"too few feasible trajectories (6|z0|/tf^2 <= {ranges.amax}) in {ranges}")
+    return _traj(*(o[:n] for o in out))
+
+
+def grid_batch(ranges: Ranges, shape=(6, 5, 4), midpoints: bool = False) -> je.Trajectory:
+    """A regular grid over `ranges` (feasible points only). `midpoints=True` takes the cell
+    centres instead of the nodes, so it never coincides with a node grid of the same shape."""
+    axes = []
+    for (lo, hi), k in zip((ranges.z0, ranges.phi0, ranges.tf), shape):
+        if hi == lo or k == 1:
+            axes.append(np.array([(lo + hi) / 2 if k == 1 else lo]))
+        elif midpoints:
+            edges = np.linspace(lo, hi, k + 1)
+            axes.append((edges[:-1] + edges[1:]) / 2)
+        else:
+            axes.append(np.linspace(lo, hi, k))
+    Z, P, T = (a.ravel() for a in np.meshgrid(*axes, indexing="ij"))
+    ok = feasible(Z, T, ranges.amax)
+    if not ok.any():
+        raise ValueError(f"no feasible trajectory on the grid over {ranges}")
+    return _traj(Z[ok], P[ok], T[ok])
+
+
+def heldout_batch(ranges: Ranges, train: je.Trajectory | None = None,
+                  shape=(7, 6, 5)) -> je.Trajectory:
+    """The default held-out set: cell centres of a grid over `ranges`, minus any point that is
+    also in `train` (to 1e-9)."""
+    held = grid_batch(ranges, shape, midpoints=True)
+    if train is None:
+        return held
+    H, T = np.stack(as_arrays(held), 1), np.stack(as_arrays(train), 1)
+    clash = np.any(np.all(np.abs(H[:, None, :] - T[None, :, :]) < 1e-9, axis=-1), axis=1)
+    return _traj(*(H[~clash].T))
+
+
+def read_cases(path: str) -> je.Trajectory:
+    """Trajectories from a CSV with columns z0, phi0, tf (one trajectory a row)."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as e:
+        raise ValueError(f"cannot read cases file {path!r}: {e.strerror}") from None
+    if not rows or not {"z0", "phi0", "tf"} <= set(rows[0]):
+        raise ValueError(f"cases file {path!r} needs a header with columns z0,phi0,tf")
+    try:
+        vals = np.array([[float(r["z0"]), float(r["phi0"]), float(r["tf"])] for r in rows])
+    except (TypeError, ValueError):
+        raise ValueError(f"cases file {path!r} has a non-numeric z0/phi0/tf value") from None
+    return _traj(*vals.T)

@@ -1,0 +1,117 @@
+"""Parameterisation of the gains, the optax optimiser, and the guarded update.
+
+The optimiser works on theta = gains / scale. The scale of gain i is sqrt(L0 / |d2L/dg_i^2|)
+at the starting gains (the Hessian diagonal, by forward-over-reverse autodiff): on the
+quadratic model, moving that gain alone by its scale raises the loss by L0 / 2, so one unit of
+theta means the same in every coordinate. The starting gains themselves are a poor scale: in `paper` mode k_roll = 1 while
+its scale is 2e-3, and `literal` mode's gains span ~1e-5..1e2. Where the
+curvature is zero or not finite, a mode-specific typical size is used instead.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+import jaxemu as je
+
+__all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta", "from_theta", "make_optimizer",
+           "step_size", "scale_step_size", "GuardState", "guarded_step", "PID_MASK", "D_MASK",
+           "ALL_MASK"]
+
+#: Typical size of each gain per mode, used where the starting gain is 0.
+FALLBACK_SCALES = {
+    "paper": je.Gains(1.0, 0.01, 1.0, 1.0, 0.01, 1.0, 1e-3, 0.1),
+    "feedback": je.Gains(0.1, 0.04, 0.05, 1.0, 0.2, 0.5, 1e-3, 0.01),
+    "literal": je.Gains(3e-5, 3e-6, 3e-5, 1e-4, 4e-4, 1e-4, 1e-3, 0.1),
+}
+
+ALL_MASK = np.ones(8)
+PID_MASK = np.array([1, 1, 1, 1, 1, 1, 0, 0], float)
+D_MASK = np.array([0, 0, 0, 0, 0, 0, 1, 1], float)
+
+
+def gain_scales(mode: str, start: je.Gains) -> np.ndarray:
+    fb = np.asarray(FALLBACK_SCALES[mode], float)
+    s = np.abs(np.asarray(start, float))
+    return np.where(s > 0, s, fb)
+
+
+def hessian_diagonal(loss_of_gains, v0):
+    """(L(v0), diag of the Hessian) of a scalar function of a gains vector, by 8 Hessian-
+    vector products (forward over reverse) under one vmap. Traceable (jit it outside)."""
+    grad = jax.grad(loss_of_gains)
+    hvp = lambda e: jnp.vdot(e, jax.jvp(grad, (v0,), (e,))[1])
+    return loss_of_gains(v0), jax.vmap(hvp)(jnp.eye(v0.shape[0], dtype=v0.dtype))
+
+
+def curvature_scales(loss_of_gains, start: je.Gains, mode: str, diag_fn=None) -> np.ndarray:
+    """sqrt(L0 / |H_ii|) per gain at `start` (see the module docstring); `loss_of_gains` is a
+    scalar function of a length-8 gains vector (or pass a ready `diag_fn(v0) -> (L0, diag)`)."""
+    v0 = jnp.asarray(np.asarray(start, float), dtype=jnp.result_type(float))
+    if diag_fn is None:
+        diag_fn = jax.jit(lambda v: hessian_diagonal(loss_of_gains, v))
+    l0, diag = diag_fn(v0)
+    l0, diag = float(l0), np.asarray(diag, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.sqrt(l0 / np.abs(diag))
+    fb = gain_scales(mode, start)
+    return np.where(np.isfinite(w) & (w > 0), w, fb)
+
+
+def to_theta(gains: je.Gains, scales) -> jax.Array:
+    return jnp.asarray(np.asarray(gains, float) / scales, dtype=jnp.result_type(float))
+
+
+def from_theta(theta, scales) -> je.Gains:
+    g = theta * jnp.asarray(scales, dtype=theta.dtype)
+    return je.Gains(*(g[i] for i in range(8)))
+
+
+def make_optimizer(lr: float, steps: int, clip: float) -> optax.GradientTransformation:
+    """Adam with a cosine-decayed learning rate (to 5% at the end) and global-norm gradient
+    clipping. The learning rate is `step_size` (injected, so the guard can lower it)."""
+    return optax.chain(
+        optax.clip_by_global_norm(clip),
+        optax.scale_by_adam(),
+        optax.scale_by_schedule(optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.05)),
+        optax.inject_hyperparams(optax.scale)(step_size=-lr),
+    )
+
+
+def step_size(opt_state) -> float:
+    return -float(opt_state[-1].hyperparams["step_size"])
+
+
+def scale_step_size(opt_state, factor: float):
+    """The same optimiser state with its learning rate multiplied by `factor`."""
+    inj = opt_state[-1]
+    hp = dict(inj.hyperparams)
+    hp["step_size"] = hp["step_size"] * factor
+    return (*opt_state[:-1], inj._replace(hyperparams=hp))
+
+
+class GuardState(NamedTuple):
+    """The last accepted point: its theta, optimiser state, loss and (masked) gradient."""
+    theta: Any
+    opt_state: Any
+    loss: Any
+    grad: Any
+
+
+def guarded_step(opt, state: GuardState, value_and_grad, mask, lr_cut: float = 0.5):
+    """Propose theta' from the last accepted point; accept it when its loss and gradient are
+    finite and no rollout diverged, else keep the point and cut the learning rate.
+
+    `value_and_grad(theta) -> ((loss, diverged_any), grad)`. Returns (state, accepted).
+    """
+    updates, new_opt = opt.update(state.grad, state.opt_state, state.theta)
+    cand = optax.apply_updates(state.theta, updates)
+    (loss, diverged), grad = value_and_grad(cand)
+    ok = bool(jnp.isfinite(loss)) and bool(jnp.all(jnp.isfinite(grad))) and not bool(diverged)
+    if ok:
+        return GuardState(cand, new_opt, loss, grad * mask), True
+    return state._replace(opt_state=scale_step_size(state.opt_state, lr_cut)), False

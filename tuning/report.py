@@ -1,0 +1,97 @@
+"""End-of-run report of a tuning: error table (start vs tuned, training vs held-out) and PNGs."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+import jaxemu as je
+from jaxemu.plots import plot_rollout
+
+from .batches import as_arrays, heldout_batch
+from .evaluate import evaluate_cases, summarise
+from .gainsfile import decode_tree
+from .optim import from_theta
+
+__all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials"]
+
+
+def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None) -> dict:
+    """{"start"|"tuned": {"train"|"heldout": summary}} and the worst held-out case."""
+    held = heldout_batch(cfg.ranges, train)
+    out, worst = {}, None
+    for name, g in (("start", start), ("tuned", tuned)):
+        out[name] = {}
+        for set_name, batch in (("train", train), ("heldout", held)):
+            res = evaluate_cases(g, batch, mode=cfg.mode, options=cfg.options, params=params)
+            out[name][set_name] = summarise(res)
+            if name == "tuned" and set_name == "heldout":
+                i = int(np.nanargmax(np.where(res["diverged"], np.inf, res["max_ez"])))
+                worst = {"z0": float(res["z0"][i]), "phi0": float(res["phi0"][i]),
+                         "tf": float(res["tf"][i])}
+    out["worst_heldout"] = worst
+    return out
+
+
+def paper_trials(cfg, gains_by_name: dict, params=None) -> dict:
+    """max/RMS e_z on trials 1 and 2 for each named gain set (protocol "paper" reporting)."""
+    tr = je.landing_trajectory(np.array([je.TRIAL_1[0], je.TRIAL_2[0]]),
+                               np.array([je.TRIAL_1[1], je.TRIAL_2[1]]), np.array([10.0, 10.0]))
+    out = {}
+    for name, g in gains_by_name.items():
+        res = evaluate_cases(g, tr, mode=cfg.mode, options=cfg.options, params=params)
+        out[name] = {f"trial{i + 1}": {"max_ez": float(res["max_ez"][i]),
+                                       "rms_ez": float(res["rms_ez"][i])} for i in range(2)}
+    return out
+
+
+def format_table(ev: dict) -> str:
+    head = (f"{'gains':>6} {'set':>8} {'n':>4} {'max|e_z| m':>11} {'rms e_z m':>10} "
+            f"{'max|e_phi| rad':>15} {'rms e_phi rad':>14} {'diverged':>8}")
+    lines = [head, "-" * len(head)]
+    for name in ("start", "tuned"):
+        for s in ("train", "heldout"):
+            r = ev[name][s]
+            lines.append(f"{name:>6} {s:>8} {r['n']:>4} {r['max_ez']:>11.4g} {r['rms_ez']:>10.4g} "
+                         f"{r['max_ephi']:>15.4g} {r['rms_ephi']:>14.4g} {r['diverged']:>8}")
+    return "\n".join(lines)
+
+
+def plot_loss(history, path: str, title: str, stage_break: int | None = None) -> str:
+    from jaxemu.plots import _mpl
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.semilogy(np.arange(1, len(history) + 1), history, lw=1.5, label="training loss")
+    if stage_break:
+        ax.axvline(stage_break, color="k", ls=":", label="stage 2: D, D1 on the batch")
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel("loss (time-averaged normalised squared error)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None) -> str:
+    params = je.paper_params() if params is None else params
+    tr = je.landing_trajectory(case["z0"], case["phi0"], case["tf"])
+    opts = dict(cfg.options)
+    r = je.simulate(tr, gains, params, mode=cfg.mode, **opts)
+    e = je.tracking_errors(r)
+    title = (f"Worst held-out case with tuned gains ({cfg.mode} mode): z0 = {case['z0']:.0f} m, "
+             f"phi0 = {case['phi0']:.3f} rad, tf = {case['tf']:.1f} s, "
+             f"max|e_z| = {float(e.max_ez):.3g} m")
+    return plot_rollout(r, path, title)
+
+
+def stage1_gains(payload) -> je.Gains | None:
+    c = payload["checkpoint"]
+    if c.get("stage1_theta") is None:
+        return None
+    import jax.numpy as jnp
+    theta = decode_tree(c["stage1_theta"], jnp.zeros(8))
+    return from_theta(theta, np.asarray(c["scales"]))
