@@ -48,29 +48,36 @@ def rotor_thrust(theta0, params: Params):
 
 
 def helicopter_dynamics(x: HelicopterState, u, params: Params) -> HelicopterState:
-    """dx/dt for sticks u = (delta_coll, delta_roll): Eq. 7, the planar body, Eq. 9."""
+    """dx/dt for sticks u = (delta_coll, delta_roll): Eq. 7, the planar body, Eq. 9.
+
+    Optionally u = (delta_coll, delta_roll, w_g, v_g): a vertical and lateral gust [m/s]
+    (air-mass velocity, upward and +y), entering through the damping derivatives as
+    z_w (v - w_g) and y_v (v_y - v_g) (Monte-Carlo disturbances; 0 in SPEC's model).
+    """
     d_coll, d_roll = u[0], u[1]
+    w_g, v_g = (u[2], u[3]) if len(u) > 2 else (0.0, 0.0)
     gamma = rotor_thrust(x.theta0, params)
     c, s = jnp.cos(x.phi), jnp.sin(x.phi)
     return HelicopterState(
         h=x.v,
-        v=gamma * c / params.m_h - params.g_h + params.z_w * x.v,
+        v=gamma * c / params.m_h - params.g_h + params.z_w * (x.v - w_g),
         phi=x.p,
         p=-params.k13 * x.p + params.k12 * d_roll,
         theta0=x.dtheta0,
         dtheta0=-params.act_a1 * x.dtheta0 - params.act_a0 * x.theta0 + params.act_b0 * d_coll,
         y=x.v_y,
-        v_y=gamma * s / params.m_h + params.y_v * x.v_y,
+        v_y=gamma * s / params.m_h + params.y_v * (x.v_y - v_g),
     )
 
 
 def helicopter_step(x: HelicopterState, sticks, params: Params, *, dt):
-    """Scan body: RK4 over one step with the sticks held. Returns `(x_next, x)`.
+    """Scan body: RK4 over one step with the sticks (and optional gusts) held. Returns
+    `(x_next, x)`.
 
     Use it to fly the helicopter on recorded sticks:
     `lax.scan(lambda x, u: helicopter_step(x, u, params, dt=0.01), x0, Sticks(coll, roll))`.
     """
-    return rk4_step(helicopter_dynamics, x, (sticks[0], sticks[1]), params, dt), x
+    return rk4_step(helicopter_dynamics, x, tuple(sticks), params, dt), x
 
 
 def transfer_functions(params: Params) -> dict:

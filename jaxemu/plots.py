@@ -74,3 +74,43 @@ def plot_rollout(rollout, path: str, title: str = "") -> str:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_monte_carlo(metrics: dict, inputs: dict, path: str, title: str = "") -> str:
+    """Histogram and CDF of max|e_z|, and max|e_z| against z0 and phi0, over the runs that did
+    not diverge. Writes a PNG to `path`."""
+    plt = _mpl()
+    ok = ~np.asarray(metrics["diverged"])
+    e = np.asarray(metrics["max_ez"], float)[ok]
+    fig, ax = plt.subplots(2, 2, figsize=(11, 8))
+    ax = ax.ravel()
+    ax[0].hist(e, bins=60, color="C0")
+    ax[0].set_xlabel("max $|z_h - z_s|$ per landing [m]")
+    ax[0].set_ylabel("landings")
+    ax[0].set_title("(a) histogram", loc="left", fontsize=10)
+    xs = np.sort(e)
+    ax[1].plot(xs, np.arange(1, len(xs) + 1) / len(xs), color="C0")
+    for q, ls in ((50, ":"), (90, "--"), (99, "-.")):
+        v = np.percentile(e, q)
+        ax[1].axvline(v, color="k", ls=ls, lw=1, label=f"p{q} = {v:.3g} m")
+    ax[1].set_xlabel("max $|z_h - z_s|$ [m]")
+    ax[1].set_ylabel("fraction of landings")
+    ax[1].set_title("(b) cumulative distribution", loc="left", fontsize=10)
+    ax[1].legend(fontsize=8)
+    for i, (k, label) in enumerate((("z0", "initial z $z_0$ [m]"), ("phi0", "initial roll $\\phi_0$ [rad]"))):
+        a = ax[2 + i]
+        sc = a.scatter(np.asarray(inputs[k])[ok], e, s=3, alpha=0.5,
+                       c=np.asarray(inputs["tf"])[ok], cmap="viridis")
+        a.set_xlabel(label)
+        a.set_ylabel("max $|z_h - z_s|$ [m]")
+        a.set_title(f"({'cd'[i]}) error against {k} (colour: tf [s])", loc="left", fontsize=10)
+        fig.colorbar(sc, ax=a, label="tf [s]")
+    for a in ax:
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -20,7 +20,9 @@ from .trajectory import HeightSample, RollSample, Trajectory
 
 __all__ = ["Rollout", "TrackingErrors", "simulate", "tracking_errors", "n_steps_for",
            "check_simulate_options",
-           "DIVERGE_POSITION", "DIVERGE_ROLL", "make_closed_loop_step", "LoopState"]
+           "DIVERGE_POSITION", "DIVERGE_ROLL", "make_closed_loop_step", "LoopState",
+           "StepInputs", "Disturbance", "HeldTrajectory", "is_diverged", "prepare_rollout",
+           "Prepared"]
 
 #: A rollout is flagged `diverged` when a state is non-finite, or when |z| or |y| of either
 #: craft exceeds DIVERGE_POSITION [m], or |phi| exceeds DIVERGE_ROLL [rad] (thrust pointing
@@ -77,10 +79,20 @@ class LoopState(NamedTuple):
     emulator: Any
 
 
-class _Inputs(NamedTuple):
+class Disturbance(NamedTuple):
+    """Per-step disturbances (Monte-Carlo): gusts on the helicopter [m/s] and sensor noise on
+    the helicopter state the `feedback` law reads [m, rad]."""
+    w_gust: Any
+    v_gust: Any
+    noise_h: Any
+    noise_phi: Any
+
+
+class StepInputs(NamedTuple):
     t: Any
     coll_ref: Any
     roll_ref: Any
+    disturbance: Any = None    # a Disturbance, or None (SPEC's undisturbed model)
 
 
 def n_steps_for(tf, dt: float) -> int:
@@ -88,7 +100,7 @@ def n_steps_for(tf, dt: float) -> int:
     return int(np.round(np.max(np.asarray(tf, dtype=float)) / dt))
 
 
-class _HeldTrajectory(NamedTuple):
+class HeldTrajectory(NamedTuple):
     """The desired trajectory, held at its end for padded steps past its own n steps (only in
     batches of different tf; never inside a trajectory's own [0, tf])."""
     traj: Trajectory
@@ -109,7 +121,7 @@ class _HeldTrajectory(NamedTuple):
 def make_closed_loop_step(gains: Gains, params: Params, model: Params, controller: Callable, *,
                           dt: float, mode: str, saturate: bool, reference: str = "desired",
                           inversion: str = "linear"):
-    """The composed scan body `(LoopState, (t, coll_ref, roll_ref)) -> (LoopState, outputs)`.
+    """The composed scan body `(LoopState, StepInputs) -> (LoopState, outputs)`.
 
     Order at step k (SPEC section 6): thrusts from the controller (clipped), emulator signals,
     PID and sticks, then RK4 of both plants over [t_k, t_k + dt] with inputs held. With
@@ -117,19 +129,32 @@ def make_closed_loop_step(gains: Gains, params: Params, model: Params, controlle
     """
     def step(carry: LoopState, xs):
         x_s, x_h, emu = carry
-        t, coll_ref, roll_ref = xs
+        t, coll_ref, roll_ref, dist = xs
         if reference == "spacecraft":
             coll_ref, roll_ref = spacecraft_reference_sticks(x_s, t, params, controller, model,
                                                              inversion)
         x_s_next, sc = spacecraft_step(x_s, t, params, dt=dt, controller=controller)
+        h_meas, phi_meas = x_h.h, x_h.phi
+        if dist is not None:
+            h_meas, phi_meas = h_meas + dist.noise_h, phi_meas + dist.noise_phi
         inp = EmulatorInput(coll_ref, roll_ref, sc.f1, sc.f2, sc.d2z, x_s.h, x_s.phi,
-                            x_h.h, x_h.phi)
+                            h_meas, phi_meas)
         emu_next, eo = emulator_step(emu, inp, gains, model, dt=dt, mode=mode,
                                      saturate=saturate, plant=params)
-        x_h_next, _ = helicopter_step(x_h, Sticks(eo.coll, eo.roll), params, dt=dt)
+        u_h = (eo.coll, eo.roll) if dist is None else (eo.coll, eo.roll, dist.w_gust, dist.v_gust)
+        x_h_next, _ = helicopter_step(x_h, u_h, params, dt=dt)
         return LoopState(x_s_next, x_h_next, emu_next), (x_s, x_h, sc, eo, coll_ref, roll_ref)
 
     return step
+
+
+def is_diverged(x_s: SpacecraftState, x_h: HelicopterState):
+    """Element-wise: a state is non-finite or out of bounds (DIVERGE_POSITION, DIVERGE_ROLL)."""
+    finite = jnp.all(jnp.stack([jnp.isfinite(a) for a in (*x_s, *x_h)]), axis=0)
+    pos = jnp.maximum(jnp.maximum(jnp.abs(x_s.h), jnp.abs(x_h.h)),
+                      jnp.maximum(jnp.abs(x_s.y), jnp.abs(x_h.y)))
+    roll = jnp.maximum(jnp.abs(x_s.phi), jnp.abs(x_h.phi))
+    return ~finite | (pos > DIVERGE_POSITION) | (roll > DIVERGE_ROLL)
 
 
 def _scan(step, carry, xs, n: int, block: int | None):
@@ -157,37 +182,49 @@ def _append(traj_k, last):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), traj_k, last)
 
 
-def _simulate_one(traj, gains, params, model, controller, *, dt, n, mode, saturate, inversion,
-                  checkpoint, reference):
+class Prepared(NamedTuple):
+    """What a rollout of one trajectory starts from (shared by simulate and Monte-Carlo)."""
+    t_all: Any        # t_0..t_n
+    valid: Any        # (n + 1,) k <= round(tf / dt)
+    desired: Any      # HeldTrajectory
+    xs: StepInputs    # per-step inputs t_k and reference sticks (no disturbance)
+    carry0: LoopState
+    step: Callable
+
+
+def prepare_rollout(traj, gains, params, model, controller, *, dt, n, mode, saturate,
+                    inversion, reference, dh0=0.0, dphi0=0.0) -> Prepared:
+    """Initial state (SPEC section 6; `dh0`, `dphi0` offset the helicopter for Monte-Carlo),
+    the per-step inputs and the closed-loop step of one trajectory."""
     k = jnp.arange(n + 1)
-    dtype = jnp.result_type(float)
-    t_all = k.astype(dtype) * dt
+    t_all = k.astype(jnp.result_type(float)) * dt
     n_own = jnp.round(traj.tf / dt)
     valid = k <= n_own
-    desired = _HeldTrajectory(traj, (n_own + 0.5) * dt)
+    desired = HeldTrajectory(traj, (n_own + 0.5) * dt)
     ctrl = trajectory_controller(desired) if controller is None else controller
     t = t_all[:-1]
     if reference == "desired":
         coll_ref, roll_ref = reference_sticks(desired, t, model, inversion)
     else:
         coll_ref = roll_ref = jnp.zeros_like(t)
-
     x_s0 = spacecraft_init(traj, params)
-    x_h0 = helicopter_init(x_s0.h, x_s0.phi, params)
+    x_h0 = helicopter_init(x_s0.h + dh0, x_s0.phi + dphi0, params)
     carry0 = LoopState(x_s0, x_h0, emulator_init(x_s0.h))
     step = make_closed_loop_step(gains, params, model, ctrl, dt=dt, mode=mode, saturate=saturate,
                                  reference=reference, inversion=inversion)
-    last, (xs_k, xh_k, sc, eo, coll_ref, roll_ref) = _scan(
-        step, carry0, _Inputs(t, coll_ref, roll_ref), n, checkpoint)
+    return Prepared(t_all, valid, desired, StepInputs(t, coll_ref, roll_ref), carry0, step)
+
+
+def _simulate_one(traj, gains, params, model, controller, *, dt, n, mode, saturate, inversion,
+                  checkpoint, reference):
+    t_all, valid, desired, xs, carry0, step = prepare_rollout(
+        traj, gains, params, model, controller, dt=dt, n=n, mode=mode, saturate=saturate,
+        inversion=inversion, reference=reference)
+    last, (xs_k, xh_k, sc, eo, coll_ref, roll_ref) = _scan(step, carry0, xs, n, checkpoint)
     x_s = _append(xs_k, last.spacecraft)
     x_h = _append(xh_k, last.helicopter)
 
-    finite = jnp.all(jnp.stack([jnp.isfinite(a) for a in (*x_s, *x_h)]), axis=0)
-    pos = jnp.maximum(jnp.maximum(jnp.abs(x_s.h), jnp.abs(x_h.h)),
-                      jnp.maximum(jnp.abs(x_s.y), jnp.abs(x_h.y)))
-    roll = jnp.maximum(jnp.abs(x_s.phi), jnp.abs(x_h.phi))
-    bad = ~finite | (pos > DIVERGE_POSITION) | (roll > DIVERGE_ROLL)
-    diverged = jnp.any(bad & valid)
+    diverged = jnp.any(is_diverged(x_s, x_h) & valid)
 
     return Rollout(
         t=t_all, z_s=-x_s.h, phi_s=x_s.phi, y_s=x_s.y, z_h=-x_h.h, phi_h=x_h.phi, y_h=x_h.y,

@@ -198,3 +198,26 @@ def test_cli_bad_arguments_exit_2(argv, capsys):
     except SystemExit as e:
         rc = e.code
     assert rc == 2
+
+
+@pytest.mark.parametrize("robust", ["mean", "cvar"])
+def test_robust_tuning_draws_a_fresh_uncertain_batch_and_resumes_exactly(tmp_path, robust):
+    from tuning.tune import robust_batch
+    cfg = _cfg(mode="feedback", steps=4, robust=robust, alpha=0.5)
+    p = je.paper_params()
+    (t1, (pl1, _)), (t2, (pl2, _)) = robust_batch(cfg, 1, p), robust_batch(cfg, 2, p)
+    assert not np.array_equal(np.asarray(t1.z0), np.asarray(t2.z0))
+    assert np.asarray(pl1.m_h).shape == (4,) and np.std(np.asarray(pl1.m_h)) > 0
+    full = tune(cfg, str(tmp_path / "a.json"), progress=False)
+    part = str(tmp_path / "b.json")
+    tune(cfg, part, progress=False, stop_after=2)
+    assert tune(cfg, part, progress=False, resume=True)["gains"] == full["gains"]
+    assert full["config"]["loss"]["cvar_alpha"] == (0.5 if robust == "cvar" else 0.0)
+
+
+def test_cvar_is_the_mean_of_the_worst_fraction():
+    from tuning.loss import reduce_batch
+    per = jnp.array([1.0, 5.0, 2.0, 9.0, 3.0, 7.0, 4.0, 8.0, 6.0, 10.0])
+    assert float(reduce_batch(per, LossConfig(cvar_alpha=0.8))) == pytest.approx(9.5)
+    assert float(reduce_batch(per, LossConfig())) == pytest.approx(5.5)
+    assert float(reduce_batch(per, LossConfig(worst_p=50.0))) == pytest.approx(10.0, rel=0.06)

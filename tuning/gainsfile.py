@@ -10,7 +10,6 @@ checkpoint a run resumes from. JSON, written atomically (temporary file + os.rep
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import tempfile
@@ -20,14 +19,10 @@ import numpy as np
 
 import jaxemu as je
 
-from .loss import SIM_OPTIONS, check_options
+from jaxemu.gainsfile import SIM_OPTIONS, GainsFileError, load_gains_file
 
 __all__ = ["write_json_atomic", "read_gains_file", "encode_tree", "decode_tree", "versions",
            "GainsFileError"]
-
-
-class GainsFileError(ValueError):
-    """An unreadable, incomplete or invalid gains file."""
 
 
 def versions() -> dict:
@@ -70,44 +65,8 @@ def decode_tree(enc: dict, template):
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
-def read_gains_file(path: str) -> dict:
-    """Read and validate a gains file; returns the payload with "gains" as `jaxemu.Gains`.
-
-    Raises GainsFileError (a ValueError) naming what is missing or wrong.
-    """
-    try:
-        with open(path) as f:
-            payload = json.load(f)
-    except OSError as e:
-        raise GainsFileError(f"cannot read gains file {path!r}: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        raise GainsFileError(f"gains file {path!r} is not valid JSON: {e.msg} (line {e.lineno})") from None
-    if not isinstance(payload, dict):
-        raise GainsFileError(f"gains file {path!r} must hold a JSON object")
-    for key in ("gains", "mode"):
-        if key not in payload:
-            raise GainsFileError(f"gains file {path!r} has no {key!r} entry")
-    g = payload["gains"]
-    missing = [k for k in je.Gains._fields if not isinstance(g, dict) or k not in g]
-    if missing:
-        raise GainsFileError(f"gains file {path!r}: gains lack {missing}")
-    vals = []
-    for k in je.Gains._fields:
-        v = g[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise GainsFileError(f"gains file {path!r}: gain {k} must be a finite number, got {v!r}")
-        vals.append(float(v))
-    if payload["mode"] not in je.MODES:
-        raise GainsFileError(f"gains file {path!r}: mode must be one of {je.MODES}, "
-                             f"got {payload['mode']!r}")
-    options = payload.get("options", {})
-    if not isinstance(options, dict):
-        raise GainsFileError(f"gains file {path!r}: options must be an object")
-    try:
-        check_options(options)
-    except (ValueError, TypeError) as e:
-        raise GainsFileError(f"gains file {path!r}: {e}") from None
-    return {**payload, "gains": je.Gains(*vals), "options": options}
+#: Read and validate a gains file (jaxemu.gainsfile.load_gains_file).
+read_gains_file = load_gains_file
 
 
 def options_diff(options: dict) -> dict:

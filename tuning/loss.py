@@ -14,37 +14,25 @@ import jax
 import jax.numpy as jnp
 
 import jaxemu as je
-from jaxemu.simulate import check_simulate_options
+from jaxemu.gainsfile import SIM_OPTIONS, check_options
 
 __all__ = ["LossConfig", "LossAux", "trajectory_losses", "reduce_batch", "batch_loss",
            "SIM_OPTIONS", "check_options"]
-
-#: simulate keywords a gains file may record in "options", with their defaults.
-SIM_OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired"}
-
-
-def check_options(options: dict) -> dict:
-    """Validate simulate options (eagerly, with simulate's own messages)."""
-    unknown = sorted(set(options) - set(SIM_OPTIONS))
-    if unknown:
-        raise ValueError(f"unknown simulate option(s) {unknown}; allowed: {sorted(SIM_OPTIONS)}")
-    full = {**SIM_OPTIONS, **options}
-    check_simulate_options(full["dt"], None, "paper", full["saturate"], full["inversion"], None,
-                           None, full["reference"])
-    return options
-
 
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
     """z_scale [m], phi_scale [rad]: error normalisation. effort [s^2]: weight of the time
     average of squared stick rates (rad/s)^2. saturation [1/rad^2]: weight of the time average
     of the squared stick excess beyond its limit (a differentiable measure of saturation time).
-    worst_p: batch reduction, 1 = mean, > 1 = power mean (soft maximum)."""
+    worst_p: batch reduction, 1 = mean, > 1 = power mean (soft maximum). cvar_alpha: if > 0,
+    the batch loss is the CVaR at level alpha instead: the mean of the worst (1 - alpha)
+    fraction of the trajectories (at least one)."""
     z_scale: float = 1.0
     phi_scale: float = 0.01
     effort: float = 0.0
     saturation: float = 0.0
     worst_p: float = 1.0
+    cvar_alpha: float = 0.0
 
     def __post_init__(self):
         for f in ("z_scale", "phi_scale"):
@@ -55,6 +43,8 @@ class LossConfig:
                 raise ValueError(f"{f} must be >= 0, got {getattr(self, f)}")
         if not self.worst_p >= 1:
             raise ValueError(f"worst_p must be >= 1, got {self.worst_p}")
+        if not 0 <= self.cvar_alpha < 1:
+            raise ValueError(f"alpha must be in [0, 1), got {self.cvar_alpha}")
 
 
 class LossAux(NamedTuple):
@@ -83,9 +73,13 @@ def trajectory_losses(r: je.Rollout, cfg: LossConfig, dt: float):
 
 
 def reduce_batch(per, cfg: LossConfig):
+    if cfg.cvar_alpha > 0:
+        k = max(1, int(round((1.0 - cfg.cvar_alpha) * per.shape[0])))
+        return jnp.mean(jax.lax.top_k(per, k)[0])
     if cfg.worst_p == 1:
         return jnp.mean(per)
-    return jnp.mean(per**cfg.worst_p) ** (1.0 / cfg.worst_p)
+    top = jnp.max(per)      # factored out: per**p overflows float32 for large p
+    return top * jnp.mean((per / top) ** cfg.worst_p) ** (1.0 / cfg.worst_p)
 
 
 def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: LossConfig, *,

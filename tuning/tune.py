@@ -47,7 +47,10 @@ class TuneConfig:
     gradient clip; batch: training trajectories; grid: a grid batch instead of random draws;
     ranges: z0/phi0/tf ranges (default per mode); loss: LossConfig; options: simulate keywords
     (only those that differ from their defaults are recorded); seed: PRNG seed of the batch;
-    checkpoint_every: steps between checkpoints.
+    checkpoint_every: steps between checkpoints. robust: None, or "mean" / "cvar": draw a
+    fresh batch each step (key fold_in(seed, step)) with the plant constants perturbed as in
+    `jaxemu.montecarlo.ScenarioDist` (nominal emulator model) and minimise the mean or the
+    CVaR at level `alpha` of the per-trajectory losses.
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -61,8 +64,16 @@ class TuneConfig:
     options: dict = dataclasses.field(default_factory=dict)
     seed: int = 0
     checkpoint_every: int = 25
+    robust: str | None = None
+    alpha: float = 0.9
 
     def __post_init__(self):
+        if self.robust not in (None, "mean", "cvar"):
+            raise ValueError(f"robust must be 'mean' or 'cvar', got {self.robust!r}")
+        if not (isinstance(self.alpha, (int, float)) and 0 <= self.alpha < 1):
+            raise ValueError(f"alpha must be in [0, 1), got {self.alpha!r}")
+        if self.robust == "cvar" and self.loss.cvar_alpha != self.alpha:
+            object.__setattr__(self, "loss", dataclasses.replace(self.loss, cvar_alpha=self.alpha))
         je.emulator.check_mode(self.mode)
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
@@ -72,6 +83,8 @@ class TuneConfig:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         if self.protocol == "paper" and self.steps < 2:
             raise ValueError("protocol 'paper' needs steps >= 2 (two stages)")
+        if self.protocol == "paper" and self.robust:
+            raise ValueError("--robust works with protocol 'joint' only")
         for name in ("lr", "clip"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -110,12 +123,14 @@ def _stages(cfg: TuneConfig, train):
     return [(0, half, PID_MASK, trial1), (half, cfg.steps, D_MASK, train)]
 
 
-_STATIC = ("mode", "n_steps", "options", "loss")
+_STATIC = ("mode", "n_steps", "options", "loss", "batched")
 
 
-def _loss(gains, batch, params, *, mode, n_steps, options, loss):
-    value, aux = batch_loss(gains, batch, params, loss, mode=mode, n_steps=n_steps,
-                            options=dict(options))
+def _loss(gains, batch, params, *, mode, n_steps, options, loss, batched=False):
+    """`params` is a (plant, model) pair when `batched` (one plant per trajectory)."""
+    plant, model = params if batched else (params, None)
+    value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
+                            options=dict(options), model=model, params_batched=batched)
     return value, jnp.any(aux.diverged)
 
 
@@ -131,10 +146,11 @@ def _hessian_diagonal(v0, batch, params, **static):
     return hessian_diagonal(f, v0)
 
 
-def _static(cfg: TuneConfig, batch) -> dict:
+def _static(cfg: TuneConfig, batch, batched: bool = False) -> dict:
     """The compile-time part of the loss: module-level jits are reused across runs."""
-    return dict(mode=cfg.mode, n_steps=je.n_steps_for(batch.tf, cfg.options.get("dt", 0.01)),
-                options=tuple(sorted(cfg.options.items())), loss=cfg.loss)
+    tf_max = cfg.ranges.tf[1] if batched else batch.tf
+    return dict(mode=cfg.mode, n_steps=je.n_steps_for(tf_max, cfg.options.get("dt", 0.01)),
+                options=tuple(sorted(cfg.options.items())), loss=cfg.loss, batched=batched)
 
 
 def _objective(cfg: TuneConfig, batch, scales, params):
@@ -142,6 +158,31 @@ def _objective(cfg: TuneConfig, batch, scales, params):
     sc = jnp.asarray(scales, dtype=jnp.result_type(float))
     st = _static(cfg, batch)
     return lambda theta: _value_and_grad(theta, sc, batch, params, **st)
+
+
+def robust_batch(cfg: TuneConfig, step: int, params):
+    """The fresh uncertain batch of `step`: trajectories from cfg.ranges and perturbed plant
+    constants (jaxemu.montecarlo.ScenarioDist's default spreads), from fold_in(seed, step)."""
+    from jaxemu.montecarlo import ScenarioDist, perturbed_params, sample_scenarios
+    r = cfg.ranges
+    dist = ScenarioDist(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax)
+    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
+    sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
+    traj = je.landing_trajectory(sc.z0, sc.phi0, sc.tf)
+    plants = jax.vmap(lambda s: perturbed_params(params, s))(sc.scale)
+    return traj, (plants, params)
+
+
+def _robust_objective(cfg: TuneConfig, scales, params):
+    """(theta, step) -> ((loss, any diverged), grad) on the fresh batch of that step."""
+    sc = jnp.asarray(scales, dtype=jnp.result_type(float))
+    traj0, _ = robust_batch(cfg, 0, params)
+    st = _static(cfg, traj0, batched=True)
+
+    def vg(theta, step):
+        traj, pm = robust_batch(cfg, step, params)
+        return _value_and_grad(theta, sc, traj, pm, **st)
+    return vg
 
 
 class _Progress:
@@ -220,7 +261,12 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
         st = _static(cfg, train)
         scales = curvature_scales(None, start, cfg.mode,
                                   diag_fn=lambda v: _hessian_diagonal(v, train, params, **st))
-    vgs = [_objective(cfg, b, scales, params) for *_, b in stages]
+    if cfg.robust:
+        rvg = _robust_objective(cfg, scales, params)
+        current = {"step": 0}
+        vgs = [lambda th: rvg(th, current["step"])]
+    else:
+        vgs = [_objective(cfg, b, scales, params) for *_, b in stages]
     if wrap_value_and_grad is not None:
         vgs = [wrap_value_and_grad(v) for v in vgs]
 
@@ -264,6 +310,8 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
                     stage += 1
                     state = enter_stage(stage, state.theta)
                     best_loss, best_theta = float(state.loss), state.theta
+                if cfg.robust:
+                    current["step"] = step + 1     # the batch the proposal is judged on
                 state, accepted = guarded_step(opt, state, vgs[stage], stages[stage][2])
                 rejected += not accepted
                 step += 1
@@ -310,8 +358,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--tf", type=float, nargs=2, metavar=("LO", "HI"), help="duration range [s]")
     ap.add_argument("--amax", type=float, default=12.0,
                     help="feasibility: keep 6|z0|/tf^2 <= amax [m/s^2]")
-    ap.add_argument("--inversion", choices=je.INVERSIONS, default="linear",
-                    help="reference-stick inversion (simulate option)")
+    ap.add_argument("--inversion", choices=je.INVERSIONS, default="coupled",
+                    help="reference-stick inversion (simulate option; 'linear' is the paper's "
+                         "and simulate's default, but leaves the roll/heave coupling that no "
+                         "gain of the paper/literal laws can see)")
     ap.add_argument("--reference", choices=je.REFERENCES, default="desired",
                     help="invert the desired trajectory (SPEC) or the spacecraft's motion")
     ap.add_argument("--no-saturate", action="store_true", help="no stick limits")
@@ -321,6 +371,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--saturation", type=float, default=0.0, help="loss: stick-excess weight")
     ap.add_argument("--worst-p", type=float, default=1.0,
                     help="loss: batch power mean exponent (1 = mean, larger = soft max)")
+    ap.add_argument("--robust", choices=("mean", "cvar"),
+                    help="fresh uncertain batch each step (model spreads of "
+                         "jaxemu.montecarlo.ScenarioDist); minimise its mean or CVaR")
+    ap.add_argument("--alpha", type=float, default=0.9, help="CVaR level for --robust cvar")
     ap.add_argument("--checkpoint-every", type=int, default=25, help="steps between checkpoints")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-report", action="store_true", help="skip the final table and PNGs")
@@ -335,7 +389,8 @@ def _config_from_args(a) -> TuneConfig:
     loss = LossConfig(a.z_scale, a.phi_scale, a.effort, a.saturation, a.worst_p)
     return TuneConfig(mode=a.mode, protocol=a.protocol, steps=a.steps, lr=a.lr, clip=a.clip,
                       batch=a.batch, grid=a.grid, ranges=ranges, loss=loss, options=options,
-                      seed=a.seed, checkpoint_every=a.checkpoint_every)
+                      seed=a.seed, checkpoint_every=a.checkpoint_every, robust=a.robust,
+                      alpha=a.alpha)
 
 
 def main(argv=None) -> int:
@@ -350,9 +405,10 @@ def main(argv=None) -> int:
     except (GainsFileError, ValueError, TypeError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    robust = f", robust {cfg.robust}" + (f" alpha {cfg.alpha}" if cfg.robust == "cvar" else "")
     print(f"tuning mode {cfg.mode!r}, protocol {cfg.protocol!r}, {cfg.steps} steps, batch "
-          f"{cfg.batch}{' (grid)' if cfg.grid else ''}, options {cfg.options or '{}'} -> {a.out}",
-          file=sys.stderr)
+          f"{cfg.batch}{' (grid)' if cfg.grid else ''}{robust if cfg.robust else ''}, options "
+          f"{cfg.options or '{}'} -> {a.out}", file=sys.stderr)
     try:
         payload = tune(cfg, a.out, resume=a.resume, progress=not a.no_progress)
     except KeyboardInterrupt:

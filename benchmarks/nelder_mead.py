@@ -1,0 +1,114 @@
+"""Gradient tuning vs derivative-free Nelder-Mead on the same loss from the same start.
+
+    python -m benchmarks.nelder_mead [--smoke] [--steps N] [--batch B] [--maxfev M]
+
+Both minimise the tuning loss over the same scaled gains theta (tuning.optim), paper mode with
+the coupled inversion, on the same random batch. Reports loss evaluations and wall time for
+Nelder-Mead to reach the gradient run's final loss (or its best within --maxfev).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import scipy.optimize
+
+import jaxemu as je
+from tuning import tune as T
+from tuning.optim import GuardState, guarded_step, make_optimizer, to_theta, ALL_MASK
+
+from .common import write_results
+
+
+def run(steps: int, batch: int, maxfev: int, smoke: bool) -> dict:
+    cfg = T.TuneConfig(mode="paper", steps=steps, batch=batch, options={"inversion": "coupled"},
+                       seed=0)
+    params = je.paper_params()
+    train = T.training_batch(cfg)
+    st = T._static(cfg, train)
+    start = je.default_gains(cfg.mode)
+    diag = lambda v: T._hessian_diagonal(v, train, params, **st)
+    T.curvature_scales(None, start, cfg.mode, diag_fn=diag)      # compile
+    t0 = time.perf_counter()
+    scales = T.curvature_scales(None, start, cfg.mode, diag_fn=diag)
+    t_scales = time.perf_counter() - t0
+    sc = jnp.asarray(scales, dtype=jnp.result_type(float))
+    vg = T._objective(cfg, train, scales, params)
+    fwd = jax.jit(lambda th: T._loss(T.from_theta(th, sc), train, params, **st)[0])
+    theta0 = to_theta(start, scales)
+    jax.block_until_ready(vg(theta0))
+    jax.block_until_ready(fwd(theta0))           # compile both outside the timings
+
+    opt = make_optimizer(cfg.lr, cfg.steps, cfg.clip)
+    (l0, _), g0 = vg(theta0)
+    state = GuardState(theta0, opt.init(theta0), l0, g0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        state, _ = guarded_step(opt, state, vg, ALL_MASK)
+    t_grad = time.perf_counter() - t0 + t_scales
+    target = float(state.loss)
+    grad_evals = steps + 1
+
+    evals, reached = {"n": 0, "at": None, "t": None, "best": float("inf")}, False
+    t_nm0 = time.perf_counter()
+
+    def f(x):
+        v = float(fwd(jnp.asarray(x, dtype=theta0.dtype)))
+        evals["n"] += 1
+        v = v if np.isfinite(v) else 1e30
+        evals["best"] = min(evals["best"], v)
+        if evals["at"] is None and v <= target:
+            evals["at"], evals["t"] = evals["n"], time.perf_counter() - t_nm0
+        return v
+
+    scipy.optimize.minimize(f, np.asarray(theta0, float), method="Nelder-Mead",
+                            options={"maxfev": maxfev, "maxiter": maxfev, "xatol": 1e-10, "fatol": 0.0,
+                                     "adaptive": True})
+    t_nm = time.perf_counter() - t_nm0
+    return {"config": {"mode": "paper", "inversion": "coupled", "batch": batch, "steps": steps,
+                       "maxfev": maxfev},
+            "start_loss": float(l0), "gradient": {"final_loss": target,
+                                                   "value_and_grad_calls": grad_evals,
+                                                   "hessian_diagonal_calls": 1,
+                                                   "seconds": t_grad},
+            "nelder_mead": {"evaluations_to_target": evals["at"],
+                            "seconds_to_target": evals["t"], "evaluations": evals["n"],
+                            "best_loss": evals["best"], "seconds": t_nm}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.nelder_mead", description=__doc__.splitlines()[0])
+    ap.add_argument("--smoke", action="store_true", help="tiny run for CI")
+    ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--maxfev", type=int, default=5000)
+    a = ap.parse_args(argv)
+    if a.smoke:
+        a.steps, a.batch, a.maxfev = 3, 2, 30
+    r = run(a.steps, a.batch, a.maxfev, a.smoke)
+    g, nm = r["gradient"], r["nelder_mead"]
+    print(f"start loss {r['start_loss']:.4g}; gradient run: final loss {g['final_loss']:.4g} after "
+          f"{g['value_and_grad_calls']} value_and_grad calls (+1 Hessian diagonal), "
+          f"{g['seconds']:.2f} s")
+    if nm["evaluations_to_target"] is None:
+        print(f"Nelder-Mead: did not reach {g['final_loss']:.4g} in {nm['evaluations']} evaluations "
+              f"({nm['seconds']:.1f} s); best {nm['best_loss']:.4g}")
+        ratio = None
+    else:
+        ratio = nm["evaluations_to_target"] / g["value_and_grad_calls"]
+        print(f"Nelder-Mead: reached it after {nm['evaluations_to_target']} evaluations "
+              f"({nm['seconds_to_target']:.1f} s)")
+    r["evaluation_ratio"] = ratio
+    print(f"ratio of evaluations (Nelder-Mead / gradient): "
+          f"{'> %.1f' % (nm['evaluations'] / g['value_and_grad_calls']) if ratio is None else '%.1f' % ratio}")
+    print("wrote", write_results("nelder_mead", r, a.smoke))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

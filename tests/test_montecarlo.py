@@ -1,0 +1,142 @@
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+import jaxemu as je
+from jaxemu.montecarlo import ScenarioDist, main, mars_dist, monte_carlo
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHORT = ScenarioDist(z0=(-40.0, -15.0), tf=(3.0, 4.0))     # 400-step scenarios: fast tests
+G = je.default_gains("feedback")
+
+
+def test_same_seed_same_summary_and_chunk_does_not_matter():
+    a = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=40)
+    b = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=40)
+    c = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=16)   # 3 chunks, padded
+    assert a.summary == b.summary
+    for k in a.metrics:
+        np.testing.assert_array_equal(a.metrics[k], c.metrics[k], err_msg=k)
+    for k in a.inputs:
+        np.testing.assert_array_equal(a.inputs[k], c.inputs[k], err_msg=k)
+    d = monte_carlo(jax.random.PRNGKey(8), 40, G, dist=SHORT)
+    assert d.summary != a.summary
+
+
+def test_zero_spread_reproduces_simulate(x64):
+    zero = SHORT.replace(c_atm=0.0, m_h=0.0, z_w=0.0, k12=0.0, k13=0.0, act_a0=0.0, gust_w=0.0,
+                         gust_v=0.0)
+    r = monte_carlo(jax.random.PRNGKey(1), 6, G, dist=zero)
+    p = je.paper_params()
+    for k in je.montecarlo.UNCERTAIN:
+        np.testing.assert_array_equal(r.inputs[k], getattr(p, k))
+    for i in range(6):
+        tr = je.landing_trajectory(r.inputs["z0"][i], r.inputs["phi0"][i], r.inputs["tf"][i])
+        ro = je.simulate(tr, G, p, mode="feedback", n_steps=r.info["steps"])
+        e = je.tracking_errors(ro)
+        # equal to the last bits: the metrics are accumulated in the scan instead of reduced
+        # afterwards, and XLA fuses the thrust differently (seen: 3e-15 relative)
+        for k in ("max_ez", "max_ephi", "max_guidance", "max_ey"):
+            assert r.metrics[k][i] == pytest.approx(float(getattr(e, k)), rel=1e-12), k
+        assert r.metrics["rms_ez"][i] == pytest.approx(float(e.rms_ez), rel=1e-12)
+        assert r.metrics["rms_ey"][i] == pytest.approx(float(e.rms_ey), rel=1e-12)
+        assert not r.metrics["diverged"][i]
+        assert r.metrics["min_thrust"][i] == pytest.approx(
+            float(np.min(np.minimum(ro.f1, ro.f2)[ro.valid[1:]])), rel=1e-12)
+
+
+def test_uncertainty_and_gusts_change_the_error():
+    nominal = SHORT.replace(c_atm=0.0, m_h=0.0, z_w=0.0, k12=0.0, k13=0.0, act_a0=0.0,
+                            gust_w=0.0, gust_v=0.0)
+    a = monte_carlo(jax.random.PRNGKey(2), 64, G, dist=nominal)
+    b = monte_carlo(jax.random.PRNGKey(2), 64, G, dist=SHORT.replace(gust_w=1.0, noise_h=0.01))
+    assert b.summary["max_ez"]["p90"] > a.summary["max_ez"]["p90"]
+    m = b.inputs["m_h"]
+    assert m.min() >= 15 * 0.9 - 1e-5 and m.max() <= 15 * 1.1 + 1e-5 and m.std() > 0.3
+
+
+def test_percentiles_are_ordered_and_counts_consistent():
+    r = monte_carlo(jax.random.PRNGKey(3), 200, G, dist=SHORT)
+    for k, s in r.summary.items():
+        if k == "count" or s is None:
+            continue
+        assert s["p50"] <= s["p90"] <= s["p99"] <= s["max"], k
+    c = r.summary["count"]
+    assert c["n"] == 200 and c["within_0.1m"] <= c["within_1m"] <= c["within_5m"] <= 200
+    assert np.all(r.inputs["tf"] >= 3.0) and np.all(6 * np.abs(r.inputs["z0"]) / r.inputs["tf"]**2 <= 12 + 1e-4)
+
+
+_SCRIPT = """
+import json, jax, jaxemu as je
+from jaxemu.montecarlo import monte_carlo, ScenarioDist
+r = monte_carlo(jax.random.PRNGKey(5), 24, je.default_gains("feedback"),
+                dist=ScenarioDist(z0=(-40.0, -15.0), tf=(3.0, 4.0)), chunk=12)
+print(json.dumps({"devices": r.info["devices"], "m": {k: v.tolist() for k, v in r.metrics.items()}}))
+"""
+
+
+def test_one_and_four_host_devices_give_identical_results():
+    outs = []
+    for count in (1, 4):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}",
+               "PYTHONPATH": ROOT}
+        r = subprocess.run([sys.executable, "-c", _SCRIPT], env=env, capture_output=True,
+                           text=True, timeout=300, cwd=ROOT)
+        assert r.returncode == 0, r.stderr[-2000:]
+        outs.append(json.loads(r.stdout.strip().splitlines()[-1]))
+    assert outs[0]["devices"] == 1 and outs[1]["devices"] == 4
+    assert outs[0]["m"] == outs[1]["m"]
+
+
+def test_mars_preset_runs():
+    p = je.mars_params()
+    d = mars_dist(z0=(-60.0, -30.0), tf=(25.0, 26.0))
+    r = monte_carlo(jax.random.PRNGKey(0), 8, G, params=p, dist=d)
+    assert r.info["steps"] == 2600 and r.summary["count"]["diverged"] == 0
+    assert np.all(r.metrics["min_thrust"] >= 0.0)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(n=0), "n must be a positive"),
+    (dict(n=10, chunk=0), "chunk must be a positive"),
+    (dict(n=10, dist=ScenarioDist(m_h=-0.1)), "m_h must be a finite spread"),
+    (dict(n=10, dist=ScenarioDist(m_h=1.0)), "non-positive m_h"),
+    (dict(n=10, dist=ScenarioDist(z0=(-300.0, -200.0), tf=(2.0, 3.0))), "no feasible"),
+    (dict(n=10, mode="fast"), "mode must be one of"),
+])
+def test_bad_inputs_are_rejected(kw, match):
+    with pytest.raises(ValueError, match=match):
+        monte_carlo(jax.random.PRNGKey(0), gains=G, **kw)
+
+
+def test_cli_writes_json_and_png(tmp_path, capsys):
+    out, png = tmp_path / "mc.json", tmp_path / "mc.png"
+    assert main(["--n", "16", "--json", str(out), "--plot", str(png), "--chunk", "8"]) == 0
+    d = json.load(open(out))
+    assert set(d["summary"]["max_ez"]) == {"mean", "std", "p50", "p90", "p99", "max"}
+    assert len(d["worst"]) == 10 and d["info"]["devices"] >= 1
+    assert d["info"]["trajectory_steps_per_second"] > 0
+    assert png.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("argv", [["--n", "0"], ["--n", "5", "--chunk", "-1"],
+                                  ["--n", "5", "--gains", "/nonexistent.json"],
+                                  ["--n", "5", "--preset", "venus"], []])
+def test_cli_bad_arguments_exit_2_and_write_nothing(tmp_path, argv):
+    out = tmp_path / "mc.json"
+    try:
+        rc = main(argv + ["--json", str(out)])
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2 and not out.exists()
+
+
+def test_cli_rejects_an_incomplete_gains_file(tmp_path):
+    g = tmp_path / "g.json"
+    g.write_text('{"mode": "feedback", "gains": {"k_coll": 0.1}}')
+    assert main(["--n", "4", "--gains", str(g)]) == 2
