@@ -22,3 +22,6 @@ from .simulate import (Rollout, TrackingErrors, LoopState, simulate, tracking_er
                        n_steps_for, make_closed_loop_step, DIVERGE_POSITION, DIVERGE_ROLL)
 
 __version__ = "0.1.0"
+from .streaming import StreamedErrors, streaming_errors
+from .montecarlo import (ScenarioDist, MonteCarloResult, monte_carlo, mars_dist,
+                         summarise_metrics)

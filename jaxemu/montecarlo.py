@@ -25,7 +25,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .emulator import Gains, check_inversion, check_mode, check_reference
 from .params import Params, paper_params, validate_params
-from .simulate import DIVERGE_POSITION, Disturbance, StepInputs, is_diverged, prepare_rollout
+from .simulate import Disturbance, prepare_rollout
+from .streaming import run_streaming
 from .trajectory import landing_trajectory
 
 __all__ = ["ScenarioDist", "mars_dist", "MonteCarloResult", "monte_carlo", "sample_scenarios",
@@ -144,76 +145,28 @@ def perturbed_params(params: Params, scale) -> Params:
                                           for i, n in enumerate(UNCERTAIN)})
 
 
-class _Stats(NamedTuple):
-    max_ez: Any
-    sum_ez: Any
-    max_ephi: Any
-    sum_ephi: Any
-    max_ey: Any
-    sum_ey: Any
-    max_g: Any
-    sum_g: Any
-    count: Any
-    sat: Any
-    steps: Any
-    min_thrust: Any
-    diverged: Any
-
-
-def _accumulate(st: _Stats, x_s, x_h, h_d, valid) -> _Stats:
-    v = valid
-    ez, ephi, ey, g = x_s.h - x_h.h, x_h.phi - x_s.phi, x_h.y - x_s.y, h_d - x_s.h
-    m = lambda old, e: jnp.where(v, jnp.maximum(old, jnp.abs(e)), old)
-    s = lambda old, e: jnp.where(v, old + e**2, old)
-    return st._replace(max_ez=m(st.max_ez, ez), sum_ez=s(st.sum_ez, ez),
-                       max_ephi=m(st.max_ephi, ephi), sum_ephi=s(st.sum_ephi, ephi),
-                       max_ey=m(st.max_ey, ey), sum_ey=s(st.sum_ey, ey),
-                       max_g=m(st.max_g, g), sum_g=s(st.sum_g, g), count=st.count + v,
-                       diverged=st.diverged | (v & is_diverged(x_s, x_h)))
-
-
 def _run_scenario(sc: Scenario, gains, params, model, dist, *, dt, n, mode, saturate,
                   inversion, reference):
     traj = landing_trajectory(sc.z0, sc.phi0, sc.tf)
     plant = perturbed_params(params, sc.scale)
-    t_all, valid, desired, xs, carry0, step = prepare_rollout(
-        traj, gains, plant, model, None, dt=dt, n=n, mode=mode, saturate=saturate,
-        inversion=inversion, reference=reference, dh0=sc.dh0, dphi0=sc.dphi0)
+    prep = prepare_rollout(traj, gains, plant, model, None, dt=dt, n=n, mode=mode,
+                           saturate=saturate, inversion=inversion, reference=reference,
+                           dh0=sc.dh0, dphi0=sc.dphi0)
+    dtype = prep.t_all.dtype
     a = jnp.exp(-dt / dist.gust_tau)
     b = jnp.sqrt(1.0 - a**2)
+    std = jnp.stack([dist.gust_w, dist.gust_v]).astype(dtype)
     kg = jax.random.split(sc.key, 2)
-    g0 = jax.random.normal(kg[0], (2,), t_all.dtype) * jnp.stack([dist.gust_w, dist.gust_v])
-    z = jnp.zeros((), t_all.dtype)
-    st0 = _Stats(z, z, z, z, z, z, z, z, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
-                 jnp.zeros((), jnp.int32), jnp.full((), jnp.inf, t_all.dtype),
-                 jnp.zeros((), bool))
 
-    def body(carry, inp):
-        loop, gust, st = carry
-        k, x = inp
-        xi = jax.random.normal(jax.random.fold_in(kg[1], k), (4,), t_all.dtype)
-        dist_k = Disturbance(gust[0], gust[1], dist.noise_h * xi[2], dist.noise_phi * xi[3])
-        loop_next, (x_s, x_h, sc_out, eo, _, _) = step(loop, x._replace(disturbance=dist_k))
-        st = _accumulate(st, x_s, x_h, desired.height(x.t).h, valid[k])
-        vk = valid[k + 1]           # input k acts on [t_k, t_k+1]: inside this trajectory
-        st = st._replace(sat=st.sat + (vk & eo.saturated), steps=st.steps + vk,
-                         min_thrust=jnp.where(vk, jnp.minimum(st.min_thrust,
-                                                              jnp.minimum(sc_out.f1, sc_out.f2)),
-                                              st.min_thrust))
-        std = jnp.stack([dist.gust_w, dist.gust_v])
-        gust = a * gust + b * std * xi[:2]
-        return (loop_next, gust, st), None
+    def disturbance(gust, k):
+        """Gauss-Markov gusts (stationary from the start) and white sensor noise."""
+        xi = jax.random.normal(jax.random.fold_in(kg[1], k), (4,), dtype)
+        d = Disturbance(gust[0], gust[1], dist.noise_h * xi[2], dist.noise_phi * xi[3])
+        return a * gust + b * std * xi[:2], d
 
-    (last, _, st), _ = jax.lax.scan(body, (carry0, g0, st0), (jnp.arange(n), xs))
-    st = _accumulate(st, last.spacecraft, last.helicopter, desired.height(t_all[-1]).h,
-                     valid[-1])
-    c = st.count
-    return {"max_ez": st.max_ez, "rms_ez": jnp.sqrt(st.sum_ez / c), "max_ephi": st.max_ephi,
-            "rms_ephi": jnp.sqrt(st.sum_ephi / c), "max_ey": st.max_ey,
-            "rms_ey": jnp.sqrt(st.sum_ey / c), "max_guidance": st.max_g,
-            "rms_guidance": jnp.sqrt(st.sum_g / c),
-            "saturated_fraction": st.sat / jnp.maximum(st.steps, 1),
-            "min_thrust": st.min_thrust, "diverged": st.diverged}
+    g0 = jax.random.normal(kg[0], (2,), dtype) * std
+    e = run_streaming(prep, n, disturbance=disturbance, dstate0=g0)
+    return {k: getattr(e, k) for k in METRICS + ("diverged",)}
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "n", "mode", "saturate", "inversion",

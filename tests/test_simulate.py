@@ -235,3 +235,18 @@ def test_spacecraft_reference_option_removes_the_guidance_deviation(params, mode
                                          inversion="coupled", reference="spacecraft"))
     assert float(opt.max_ez) < 0.3 * float(base.max_ez)
     assert float(opt.max_ephi) < 0.3 * float(base.max_ephi)
+
+
+@pytest.mark.parametrize("mode", ["paper", "feedback"])
+def test_streaming_errors_equal_tracking_errors_and_differentiate(x64, params, mode):
+    tr = je.landing_trajectory(np.array([-15.0, -25.0]), np.array([0.3, -0.2]), np.array([3.0, 2.5]))
+    g = GRAD_CASES[mode]
+    full = je.tracking_errors(je.simulate(tr, g, params, mode=mode))
+    st = je.streaming_errors(tr, g, params, mode=mode)
+    for k in full._fields:
+        np.testing.assert_allclose(getattr(st, k), getattr(full, k), rtol=1e-12, err_msg=k)
+    f_full = lambda g: jnp.sum(je.tracking_errors(je.simulate(tr, g, params, mode=mode)).rms_ez ** 2)
+    f_st = lambda g, c: jnp.sum(je.streaming_errors(tr, g, params, mode=mode, checkpoint=c).mse_ez)
+    ga, gb, gc = jax.grad(f_full)(g), jax.grad(f_st)(g, None), jax.grad(f_st)(g, 37)
+    np.testing.assert_allclose(np.array(gb), np.array(ga), rtol=1e-9)
+    np.testing.assert_allclose(np.array(gc), np.array(ga), rtol=1e-9)
