@@ -1,0 +1,46 @@
+"""The benchmark peers agree with jaxemu, and every benchmark runs in its smoke mode."""
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+import jaxemu as je
+from benchmarks.peers import simulate_numpy, simulate_scipy
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize("mode", je.MODES)
+def test_numpy_peer_agrees_with_jaxemu_to_1e9_m(x64, params, mode):
+    z0 = np.array([-150.0, -75.0, -40.0])
+    phi0 = np.array([np.pi / 10, np.pi / 5, -0.3])
+    g = je.default_gains(mode)._replace(d=0.002, d1=0.05)
+    peer = simulate_numpy(z0, phi0, 10.0, g, params, mode=mode)
+    e = je.tracking_errors(je.simulate(je.landing_trajectory(z0, phi0, 10.0), g, params,
+                                       mode=mode))
+    np.testing.assert_allclose(peer["max_ez"], e.max_ez, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(peer["rms_ez"], e.rms_ez, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(peer["max_ephi"], e.max_ephi, rtol=0, atol=1e-11)
+
+
+def test_scipy_peer_agrees_with_jaxemu(x64, params):
+    g = je.default_gains("feedback")
+    peer = simulate_scipy(-30.0, 0.3, 3.0, g, params, mode="feedback")
+    e = je.tracking_errors(je.simulate(je.landing_trajectory(-30.0, 0.3, 3.0), g, params,
+                                       mode="feedback"))
+    assert float(peer["max_ez"]) == pytest.approx(float(e.max_ez), rel=1e-5)
+
+
+@pytest.mark.parametrize("name", ["throughput", "gradient", "memory", "compile", "nelder_mead"])
+def test_benchmark_smoke_mode_runs(name, tmp_path):
+    r = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", "--smoke"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": ROOT})
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = os.path.join(ROOT, "benchmarks", "results", f"{name}_smoke.json")
+    d = json.load(open(out))
+    assert "machine" in d
