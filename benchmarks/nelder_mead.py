@@ -87,7 +87,11 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--maxfev", type=int, default=5000)
+    ap.add_argument("--float64", action="store_true",
+                    help="double precision (float32 losses tie once the simplex is small)")
     a = ap.parse_args(argv)
+    if a.float64:
+        jax.config.update("jax_enable_x64", True)
     if a.smoke:
         a.steps, a.batch, a.maxfev = 3, 2, 30
     r = run(a.steps, a.batch, a.maxfev, a.smoke)
@@ -106,7 +110,7 @@ def main(argv=None) -> int:
     r["evaluation_ratio"] = ratio
     print(f"ratio of evaluations (Nelder-Mead / gradient): "
           f"{'> %.1f' % (nm['evaluations'] / g['value_and_grad_calls']) if ratio is None else '%.1f' % ratio}")
-    print("wrote", write_results("nelder_mead", r, a.smoke))
+    print("wrote", write_results("nelder_mead" + ("_float64" if a.float64 else ""), r, a.smoke))
     return 0
 
 

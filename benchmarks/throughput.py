@@ -45,7 +45,14 @@ def jax_rate(B, tf, dt=0.01):
         e = je.tracking_errors(r)
         return e.max_ez, e.rms_ez
     dt_ = jnp.result_type(float)
-    first, best, _ = timed(run, jnp.asarray(z0, dt_), jnp.asarray(phi0, dt_))
+    z0, phi0 = jnp.asarray(z0, dt_), jnp.asarray(phi0, dt_)
+    nd = jax.local_device_count()
+    if nd > 1 and B % nd == 0:
+        # split the batch over the host devices (XLA_FLAGS=--xla_force_host_platform_device_count)
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+        sh = NamedSharding(Mesh(np.array(jax.local_devices()), ("batch",)), PartitionSpec("batch"))
+        z0, phi0 = jax.device_put(z0, sh), jax.device_put(phi0, sh)
+    first, best, _ = timed(run, z0, phi0)
     return B * n / best, first
 
 
@@ -106,8 +113,11 @@ def main(argv=None) -> int:
         print(f"{r['dtype']:>8} {r['batch']:>6} {f(r['jaxemu'])} {f(r['monte_carlo'])} "
               f"{f(r['numpy'])} {f(r['scipy'], 9)} {f(r['vs_numpy'], 8)} {f(r['vs_scipy'], 9)} "
               f"{r['compile_s']:>9.2f}")
-    print("wrote", write_results("throughput", {"rows": rows, "steps": round(tf / 0.01),
-                                                "smoke": a.smoke}, a.smoke))
+    nd = jax.local_device_count()
+    print(f"jaxemu on {nd} device(s) ({jax.devices()[0].platform})")
+    name = "throughput" if nd == 1 else f"throughput_{nd}dev"
+    print("wrote", write_results(name, {"rows": rows, "steps": round(tf / 0.01),
+                                        "smoke": a.smoke, "devices": nd}, a.smoke))
     return 0
 
 
