@@ -67,6 +67,10 @@ def plot_rollout(rollout, path: str, title: str = "") -> str:
            (r["phi_h"][m], "helicopter", "C0:")], t)
     for a in ax[-2:]:
         a.set_xlabel("time [s]")
+    return _save(plt, fig, path, title)
+
+
+def _save(plt, fig, path: str, title: str) -> str:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -107,10 +111,4 @@ def plot_monte_carlo(metrics: dict, inputs: dict, path: str, title: str = "") ->
         fig.colorbar(sc, ax=a, label="tf [s]")
     for a in ax:
         a.grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)

@@ -221,3 +221,27 @@ def test_cvar_is_the_mean_of_the_worst_fraction():
     assert float(reduce_batch(per, LossConfig(cvar_alpha=0.8))) == pytest.approx(9.5)
     assert float(reduce_batch(per, LossConfig())) == pytest.approx(5.5)
     assert float(reduce_batch(per, LossConfig(worst_p=50.0))) == pytest.approx(10.0, rel=0.06)
+
+
+def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):
+    import signal
+    import time
+    out = tmp_path / "g.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tuning.tune", "--steps", "100000", "--batch", "3", "--z0", "-25",
+         "-10", "--tf", "3", "3", "--checkpoint-every", "5", "--out", str(out),
+         "--no-progress", "--no-report"], cwd=ROOT, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": ROOT})
+    deadline = time.time() + 180
+    while time.time() < deadline and not out.exists():   # first checkpoint after 5 steps
+        time.sleep(0.2)
+    assert out.exists()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    gf = gainsfile.read_gains_file(str(out))
+    step = gf["checkpoint"]["step"]
+    assert 0 < step < 100000 and not gf["checkpoint"]["done"]
+    cfg = TuneConfig.from_dict(gf["config"])
+    p = tune(cfg, str(out), progress=False, resume=True, stop_after=1)
+    assert p["checkpoint"]["step"] == step + 1 and len(p["loss_history"]) == step + 1

@@ -247,8 +247,16 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
 
     stop_after: stop after this many steps of this call (leaving a checkpoint), as an
     interruption would. wrap_value_and_grad: a function wrapping the jitted value-and-grad (for
-    tests that plant a failure). Returns the final payload.
+    tests that plant a failure). Returns the final payload. Ctrl-C or SIGTERM during the
+    steps writes a checkpoint and raises KeyboardInterrupt; before the first step nothing is
+    written.
     """
+    with _Stop():
+        return _tune(cfg, out, resume=resume, progress=progress, stop_after=stop_after,
+                     wrap_value_and_grad=wrap_value_and_grad, params=params)
+
+
+def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params):
     params = je.paper_params() if params is None else params
     start = je.default_gains(cfg.mode)
     opt = make_optimizer(cfg.lr, cfg.steps, cfg.clip)
@@ -303,24 +311,23 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
     bar(step, float(state.loss), best_loss, rejected)
     todo = cfg.steps if stop_after is None else min(cfg.steps, step + stop_after)
     try:
-        with _Stop():
-            while step < todo:
-                if step >= stages[stage][1]:        # next stage of protocol "paper"
-                    stage1 = state.theta
-                    stage += 1
-                    state = enter_stage(stage, state.theta)
-                    best_loss, best_theta = float(state.loss), state.theta
-                if cfg.robust:
-                    current["step"] = step + 1     # the batch the proposal is judged on
-                state, accepted = guarded_step(opt, state, vgs[stage], stages[stage][2])
-                rejected += not accepted
-                step += 1
-                history.append(float(state.loss))
-                if float(state.loss) < best_loss:
-                    best_loss, best_theta = float(state.loss), state.theta
-                bar(step, float(state.loss), best_loss, rejected)
-                if step % cfg.checkpoint_every == 0 and step < cfg.steps:
-                    write_json_atomic(out, snapshot(False))
+        while step < todo:
+            if step >= stages[stage][1]:        # next stage of protocol "paper"
+                stage1 = state.theta
+                stage += 1
+                state = enter_stage(stage, state.theta)
+                best_loss, best_theta = float(state.loss), state.theta
+            if cfg.robust:
+                current["step"] = step + 1     # the batch the proposal is judged on
+            state, accepted = guarded_step(opt, state, vgs[stage], stages[stage][2])
+            rejected += not accepted
+            step += 1
+            history.append(float(state.loss))
+            if float(state.loss) < best_loss:
+                best_loss, best_theta = float(state.loss), state.theta
+            bar(step, float(state.loss), best_loss, rejected)
+            if step % cfg.checkpoint_every == 0 and step < cfg.steps:
+                write_json_atomic(out, snapshot(False))
     except KeyboardInterrupt:
         write_json_atomic(out, snapshot(False))
         print(f"\ninterrupted at step {step}: checkpoint written to {out} (resume with "
@@ -412,6 +419,7 @@ def main(argv=None) -> int:
     try:
         payload = tune(cfg, a.out, resume=a.resume, progress=not a.no_progress)
     except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
         return 130
     except (GainsFileError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
