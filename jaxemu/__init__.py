@@ -23,5 +23,15 @@ from .simulate import (Rollout, TrackingErrors, LoopState, simulate, tracking_er
 
 __version__ = "0.1.0"
 from .streaming import StreamedErrors, streaming_errors
-from .montecarlo import (ScenarioDist, MonteCarloResult, monte_carlo, mars_dist,
-                         summarise_metrics)
+
+_LAZY = {"ScenarioDist", "MonteCarloResult", "monte_carlo", "mars_dist", "summarise_metrics"}
+
+
+def __getattr__(name):
+    # jaxemu.montecarlo is imported on first use, so that `python -m jaxemu.montecarlo` does
+    # not find it already imported (runpy's RuntimeWarning) when it runs as a script
+    if name in _LAZY or name == "montecarlo":
+        import importlib
+        mc = importlib.import_module(".montecarlo", __name__)
+        return mc if name == "montecarlo" else getattr(mc, name)
+    raise AttributeError(f"module 'jaxemu' has no attribute {name!r}")

@@ -245,9 +245,11 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     local = functools.partial(_run_chunk, **kw)
     shard = chunk // nd
     t0 = time.perf_counter()
-    for dev in devices:         # compile once per device, outside the timed loop
-        jax.block_until_ready(local(key, jax.device_put(jnp.arange(shard, dtype=jnp.int32), dev),
-                                    gains, params, dist))
+    # compile once per device, outside the timed loop, through the same sharded path (a shard
+    # of a NamedSharding array and a plain device_put array are different jit cache keys)
+    warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
+    jax.block_until_ready([local(key, sh.data, gains, params, dist)
+                           for sh in warm.addressable_shards])
     t_compile = time.perf_counter() - t0
     parts_m, parts_i = [], []
     t0 = time.perf_counter()
