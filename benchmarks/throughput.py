@@ -10,6 +10,7 @@ pure-inversion gains, 10 s trajectories (1000 steps). Compile time is reported s
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -115,7 +116,10 @@ def main(argv=None) -> int:
               f"{r['compile_s']:>9.2f}")
     nd = jax.local_device_count()
     print(f"jaxemu on {nd} device(s) ({jax.devices()[0].platform})")
-    name = "throughput" if nd == 1 else f"throughput_{nd}dev"
+    name = "throughput" + ("" if nd == 1 else f"_{nd}dev")
+    if "fast_math=true" in os.environ.get("XLA_FLAGS", ""):
+        name += "_fastmath"
+        print("XLA_FLAGS:", os.environ["XLA_FLAGS"])
     print("wrote", write_results(name, {"rows": rows, "steps": round(tf / 0.01),
                                         "smoke": a.smoke, "devices": nd}, a.smoke))
     return 0
