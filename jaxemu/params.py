@@ -162,9 +162,3 @@ def mars_params(**overrides) -> Params:
     A cubic descent stays feasible only if 6 |z0| / tf^2 <= g_s (no downward thrust).
     """
     return _build(Params(g_s=3.711, f_min=0.0, f_max=3000.0), overrides)
-
-
-def dtype_of(*trees) -> jnp.dtype:
-    """The float dtype of the working precision for these inputs."""
-    leaves = [x for t in trees for x in jax.tree_util.tree_leaves(t)]
-    return jnp.result_type(float, *leaves) if leaves else jnp.result_type(float)

@@ -19,7 +19,7 @@ import jaxemu as je
 
 from .batches import Ranges, as_arrays, default_ranges, heldout_batch, read_cases
 from .gainsfile import GainsFileError, read_gains_file, write_json_atomic
-from .loss import SIM_OPTIONS
+from jaxemu.gainsfile import SIM_OPTIONS
 
 __all__ = ["evaluate_cases", "summarise", "main"]
 
