@@ -207,14 +207,19 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 params: Params | None = None, dist: ScenarioDist | None = None,
                 dt: float = 0.01, chunk: int | None = None, saturate: bool = True,
                 inversion: str = "linear", reference: str = "desired",
-                progress=None) -> MonteCarloResult:
-    """Run `n` scenarios of `dist` with `gains` and return per-scenario metrics and a summary.
+                progress=None, first: int = 0) -> MonteCarloResult:
+    """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
+    summary.
 
     `chunk` scenarios run at once (default min(n, 8192)), split over all local devices along a
-    `Mesh` axis; `progress(done, n)` is called after each chunk.
+    `Mesh` axis; `progress(done, n)` is called after each chunk. `first` lets several
+    processes (hosts) share one global stream: process i runs `first = i * n` and the union
+    equals one run of all the scenarios.
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
         raise ValueError(f"n must be a positive integer, got {n!r}")
+    if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
+        raise ValueError(f"first must be a non-negative integer, got {first!r}")
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer))
                               or chunk <= 0):
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
@@ -254,7 +259,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     parts_m, parts_i = [], []
     t0 = time.perf_counter()
     for start in range(0, n, chunk):
-        idx = jax.device_put(jnp.arange(start, start + chunk, dtype=jnp.int32), sharding)
+        idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
+                             sharding)
         outs = [local(key, sh.data, gains, params, dist) for sh in idx.addressable_shards]
         glue = lambda *leaves: jax.make_array_from_single_device_arrays(
             (chunk,), sharding, list(leaves))
@@ -267,7 +273,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     seconds = time.perf_counter() - t0
     metrics = {k: np.concatenate([p[k] for p in parts_m]) for k in parts_m[0]}
     inputs = {k: np.concatenate([p[k] for p in parts_i]) for k in parts_i[0]}
-    info = {"n": int(n), "steps": steps, "dt": float(dt), "devices": nd, "chunk": chunk,
+    info = {"n": int(n), "first": int(first), "steps": steps, "dt": float(dt), "devices": nd, "chunk": chunk,
             "seconds": seconds, "compile_seconds": t_compile,
             "trajectory_steps_per_second": n * steps / seconds, "mode": mode,
             "inversion": inversion, "reference": reference, "saturate": saturate}

@@ -26,6 +26,10 @@ def test_same_seed_same_summary_and_chunk_does_not_matter():
         np.testing.assert_array_equal(a.inputs[k], c.inputs[k], err_msg=k)
     d = monte_carlo(jax.random.PRNGKey(8), 40, G, dist=SHORT)
     assert d.summary != a.summary
+    # two "hosts" sharing the stream: scenarios 24..39 equal the tail of the single run
+    e = monte_carlo(jax.random.PRNGKey(7), 16, G, dist=SHORT, first=24)
+    for k in a.metrics:
+        np.testing.assert_array_equal(e.metrics[k], a.metrics[k][24:], err_msg=k)
 
 
 def test_zero_spread_reproduces_simulate(x64):
@@ -104,6 +108,7 @@ def test_mars_preset_runs():
 @pytest.mark.parametrize("kw, match", [
     (dict(n=0), "n must be a positive"),
     (dict(n=10, chunk=0), "chunk must be a positive"),
+    (dict(n=10, first=-1), "first must be a non-negative"),
     (dict(n=10, dist=ScenarioDist(m_h=-0.1)), "m_h must be a finite spread"),
     (dict(n=10, dist=ScenarioDist(m_h=1.0)), "non-positive m_h"),
     (dict(n=10, dist=ScenarioDist(z0=(-300.0, -200.0), tf=(2.0, 3.0))), "no feasible"),
