@@ -289,7 +289,19 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = 0.01
         (beyond SPEC, off by default: the spacecraft's simulated state, exact derivatives by
         `jax.jvp`; see `spacecraft_reference_sticks`).
     """
-    check_simulate_options(dt, n_steps, mode, saturate, inversion, controller, checkpoint, reference)
+    return run_closed_loop(_simulate_jit, traj, gains, params, dt=dt, mode=mode,
+                           saturate=saturate, inversion=inversion, controller=controller,
+                           model=model, n_steps=n_steps, checkpoint=checkpoint,
+                           reference=reference)
+
+
+def run_closed_loop(jitted, traj, gains, params, *, dt, mode, saturate, inversion, controller,
+                    model, n_steps, checkpoint, reference):
+    """Validate `simulate`'s arguments eagerly, resolve n_steps, and call the jitted one-
+    trajectory rollout `jitted` (vmapped over a batched `traj`). Shared by `simulate` and
+    `streaming_errors`."""
+    check_simulate_options(dt, n_steps, mode, saturate, inversion, controller, checkpoint,
+                           reference)
     if not isinstance(traj, Trajectory):
         raise TypeError(f"traj must be a jaxemu.Trajectory, got {type(traj).__name__}")
     if not isinstance(gains, Gains):
@@ -307,10 +319,9 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = 0.01
               checkpoint=checkpoint, reference=reference)
     shape = traj.shape
     if shape == ():
-        return _simulate_jit(traj, gains, params, model, controller, **kw)
+        return jitted(traj, gains, params, model, controller, **kw)
     flat = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, shape).reshape(-1), traj)
-    run = jax.vmap(lambda tr: _simulate_jit(tr, gains, params, model, controller, **kw))
-    out = run(flat)
+    out = jax.vmap(lambda tr: jitted(tr, gains, params, model, controller, **kw))(flat)
     return jax.tree_util.tree_map(lambda a: a.reshape(shape + a.shape[1:]), out)
 
 

@@ -10,9 +10,8 @@ import jax
 import jax.numpy as jnp
 
 from .emulator import Gains
-from .params import Params, is_concrete, validate_params
-from .simulate import (Prepared, _scan, check_simulate_options, is_diverged, n_steps_for,
-                       prepare_rollout)
+from .params import Params
+from .simulate import Prepared, _scan, is_diverged, prepare_rollout, run_closed_loop
 from .trajectory import Trajectory
 
 __all__ = ["ErrorStats", "StreamedErrors", "run_streaming", "streaming_errors"]
@@ -132,19 +131,7 @@ def streaming_errors(traj: Trajectory, gains: Gains, params: Params, *, dt: floa
     """`simulate` followed by `tracking_errors`, without keeping the trajectory: same
     arguments as `simulate`, differentiable, vmap-able; with `checkpoint` the memory of a
     gradient is one carry per segment plus one segment's residuals."""
-    check_simulate_options(dt, n_steps, mode, saturate, inversion, controller, checkpoint,
-                           reference)
-    validate_params(params, "params")
-    model = params if model is None else validate_params(model, "model")
-    if n_steps is None:
-        if not is_concrete(traj.tf):
-            raise ValueError("n_steps must be given when traj.tf is traced (inside jit/vmap)")
-        n_steps = n_steps_for(traj.tf, dt)
-    kw = dict(dt=float(dt), n=int(n_steps), mode=mode, saturate=saturate, inversion=inversion,
-              checkpoint=checkpoint, reference=reference)
-    if traj.shape == ():
-        return _streaming_jit(traj, gains, params, model, controller, **kw)
-    shape = traj.shape
-    flat = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, shape).reshape(-1), traj)
-    out = jax.vmap(lambda tr: _streaming_jit(tr, gains, params, model, controller, **kw))(flat)
-    return jax.tree_util.tree_map(lambda a: a.reshape(shape + a.shape[1:]), out)
+    return run_closed_loop(_streaming_jit, traj, gains, params, dt=dt, mode=mode,
+                           saturate=saturate, inversion=inversion, controller=controller,
+                           model=model, n_steps=n_steps, checkpoint=checkpoint,
+                           reference=reference)

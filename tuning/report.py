@@ -1,7 +1,6 @@
 """End-of-run report of a tuning: error table (start vs tuned, training vs held-out) and PNGs."""
 from __future__ import annotations
 
-import os
 
 import numpy as np
 
@@ -58,7 +57,7 @@ def format_table(ev: dict) -> str:
 
 
 def plot_loss(history, path: str, title: str, stage_break: int | None = None) -> str:
-    from jaxemu.plots import _mpl
+    from jaxemu.plots import _mpl, _save
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.semilogy(np.arange(1, len(history) + 1), history, lw=1.5, label="training loss")
@@ -69,11 +68,7 @@ def plot_loss(history, path: str, title: str, stage_break: int | None = None) ->
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, "")
 
 
 def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None) -> str:
