@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     ranges = default_ranges("paper")
     if a.smoke:
-        from tuning.batches import Ranges
+        from jaxemu import Ranges
         ranges, a.batches = Ranges(z0=(-1.0, -0.5), tf=(1.0, 1.0)), [4]
     rows = [measure(B, ranges) for B in a.batches]
     print(f"{'batch':>6} {'steps':>6} {'forward s':>10} {'value+grad s':>13} {'ratio':>6} "

@@ -19,27 +19,29 @@ import optax
 import scipy.optimize
 
 import jaxemu as je
-from tuning import tune as T
-from tuning.optim import GuardState, guarded_step, make_optimizer, to_theta, ALL_MASK
+from tuning import loop as T
+from tuning.config import TuneConfig
+from tuning.optim import (GuardState, curvature_scales, from_theta, guarded_step,
+                          make_optimizer, to_theta)
 
 from .common import write_results
 
 
 def run(steps: int, batch: int, maxfev: int, smoke: bool) -> dict:
-    cfg = T.TuneConfig(mode="paper", steps=steps, batch=batch, options={"inversion": "coupled"},
+    cfg = TuneConfig(mode="paper", steps=steps, batch=batch, options={"inversion": "coupled"},
                        seed=0)
     params = je.paper_params()
     train = T.training_batch(cfg)
     st = T._static(cfg, train)
     start = je.default_gains(cfg.mode)
-    diag = lambda v: T._hessian_diagonal(v, train, params, **st)
-    T.curvature_scales(None, start, cfg.mode, diag_fn=diag)      # compile
+    diag = lambda v: T._hessian_diagonal(v, train, params, None, **st)
+    curvature_scales(None, start, cfg.mode, diag_fn=diag)      # compile
     t0 = time.perf_counter()
-    scales = T.curvature_scales(None, start, cfg.mode, diag_fn=diag)
+    scales = curvature_scales(None, start, cfg.mode, diag_fn=diag)
     t_scales = time.perf_counter() - t0
     sc = jnp.asarray(scales, dtype=jnp.result_type(float))
-    vg = T._objective(cfg, train, scales, params)
-    fwd = jax.jit(lambda th: T._loss(T.from_theta(th, sc), train, params, **st)[0])
+    vg = T._objective(cfg, train, scales, params, None)
+    fwd = jax.jit(lambda th: T._loss(from_theta(th, sc), train, params, None, **st)[0])
     theta0 = to_theta(start, scales)
     jax.block_until_ready(vg(theta0))
     jax.block_until_ready(fwd(theta0))           # compile both outside the timings
@@ -49,7 +51,7 @@ def run(steps: int, batch: int, maxfev: int, smoke: bool) -> dict:
     state = GuardState(theta0, opt.init(theta0), l0, g0)
     t0 = time.perf_counter()
     for _ in range(steps):
-        state, _ = guarded_step(opt, state, vg, ALL_MASK)
+        state, _ = guarded_step(opt, state, vg)
     t_grad = time.perf_counter() - t0 + t_scales
     target = float(state.loss)
     grad_evals = steps + 1
@@ -58,7 +60,7 @@ def run(steps: int, batch: int, maxfev: int, smoke: bool) -> dict:
     t_nm0 = time.perf_counter()
 
     def f(x):
-        v = float(fwd(jnp.asarray(x, dtype=theta0.dtype)))
+        v = float(fwd(je.Gains(*jnp.asarray(x, dtype=theta0.k_coll.dtype))))
         evals["n"] += 1
         v = v if np.isfinite(v) else 1e30
         evals["best"] = min(evals["best"], v)

@@ -138,8 +138,12 @@ def _errors(ez_max, ez_sum, ephi_max, ephi_sum, n):
 
 
 def simulate_numpy(z0, phi0, tf, gains, params, *, dt=0.01, mode="paper", saturate=True,
-                   dtype=np.float64):
-    """Batched NumPy RK4 of the closed loop; all trajectories share tf (scalar)."""
+                   dtype=np.float64, controller=None, states=False):
+    """Batched NumPy RK4 of the closed loop; all trajectories share tf (scalar).
+
+    `controller(t, xs) -> (f1, f2)` (NumPy, may keep state of its own; xs is the (6, B)
+    spacecraft state h, w, phi, p, y, v_y) replaces Eq. 6; its thrusts are clipped like Eq. 6's.
+    `states=True` also returns the (n + 1, B) altitudes and rolls of both crafts."""
     z0 = np.asarray(z0, dtype)
     phi0 = np.asarray(phi0, dtype) + 0 * z0
     n = int(round(tf / dt))
@@ -149,17 +153,26 @@ def simulate_numpy(z0, phi0, tf, gains, params, *, dt=0.01, mode="paper", satura
     xs, xh = _init(z0, phi0, params)
     xs, xh = xs.astype(dtype), xh.astype(dtype)
     ez_max = ez_sum = ephi_max = ephi_sum = 0.0
+    hist = []
     for k in range(n + 1):
         ez, ephi = xs[0] - xh[0], xh[2] - xs[2]
         ez_max, ez_sum = np.maximum(ez_max, np.abs(ez)), ez_sum + ez**2
         ephi_max, ephi_sum = np.maximum(ephi_max, np.abs(ephi)), ephi_sum + ephi**2
+        if states:
+            hist.append((xs[0], xs[2], xh[0], xh[2]))
         if k == n:
             break
-        f1, f2 = loop.thrust(t[k], xs)
+        if controller is None:
+            f1, f2 = loop.thrust(t[k], xs)
+        else:
+            f1, f2 = (np.clip(f, params.f_min, params.f_max) for f in controller(t[k], xs))
         dc, dr = loop.sticks(cref[k], rref[k], f1, f2, xs, xh)
         xs = _rk4(_f_spacecraft, xs, f1, f2, params, dt)
         xh = _rk4(_f_helicopter, xh, dc, dr, params, dt)
-    return _errors(ez_max, ez_sum, ephi_max, ephi_sum, n)
+    out = _errors(ez_max, ez_sum, ephi_max, ephi_sum, n)
+    if states:
+        out.update(zip(("h_s", "phi_s", "h_h", "phi_h"), map(np.array, zip(*hist))))
+    return out
 
 
 def simulate_scipy(z0, phi0, tf, gains, params, *, dt=0.01, mode="paper", saturate=True,

@@ -12,20 +12,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .options import MODES, check_mode
 from .params import Params
-from .spacecraft import clip_thrust, spacecraft_dynamics
-from .trajectory import Trajectory
 
-__all__ = ["Gains", "default_gains", "MODES", "INVERSIONS", "REFERENCES", "reference_sticks",
-           "theta_reference", "spacecraft_reference_sticks", "check_reference",
-           "emulator_scalings", "PIDState", "EmulatorState", "EmulatorInput", "EmulatorOutput",
-           "emulator_init", "emulator_step", "check_mode", "check_inversion"]
-
-MODES = ("paper", "literal", "feedback")
-INVERSIONS = ("linear", "coupled")
-#: What the reference sticks invert: "desired" (SPEC section 5, the paper's) or "spacecraft"
-#: (beyond SPEC: the spacecraft's simulated state, see `spacecraft_reference_sticks`).
-REFERENCES = ("desired", "spacecraft")
+__all__ = ["Gains", "default_gains", "emulator_scalings", "PIDState", "EmulatorState",
+           "EmulatorInput", "EmulatorOutput", "emulator_init", "emulator_step"]
 
 
 class Gains(NamedTuple):
@@ -68,101 +59,9 @@ _DEFAULTS = {
 }
 
 
-def check_mode(mode) -> str:
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    return mode
-
-
-def check_inversion(inversion) -> str:
-    if inversion not in INVERSIONS:
-        raise ValueError(f"inversion must be one of {INVERSIONS}, got {inversion!r}")
-    return inversion
-
-
-def check_reference(reference) -> str:
-    if reference not in REFERENCES:
-        raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
-    return reference
-
-
 def default_gains(mode: str = "paper") -> Gains:
     """Starting gains per mode: `paper` is pure inversion (k_coll = k_roll = 1, others 0)."""
     return _DEFAULTS[check_mode(mode)]
-
-
-def _theta(dh, d2h, phi, model: Params, inversion: str):
-    acc = d2h - model.z_w * dh
-    if inversion == "linear":
-        return model.theta_hover + acc / model.z_theta
-    gamma = model.m_h * (model.g_h + acc) / jnp.cos(phi)
-    return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
-
-
-def theta_reference(traj: Trajectory, t, model: Params, inversion: str = "linear"):
-    """Collective pitch that flies the desired height (SPEC section 5), without derivatives.
-
-    linear (Eq. 8 inverted): theta_hover + (d2h_d - z_w dh_d) / z_theta
-    coupled: Gamma_ref = m_h (g_h + d2h_d - z_w dh_d) / cos(phi_d), Eq. 7 solved for theta0.
-    """
-    hd = traj.height(t)
-    return _theta(hd.dh, hd.d2h, traj.roll(t).phi, model, inversion)
-
-
-def reference_sticks(traj: Trajectory, t, model: Params, inversion: str = "linear"):
-    """delta_collref, delta_rollref along the desired trajectory (paper Section 4).
-
-    delta_collref = (theta_ref'' + act_a1 theta_ref' + act_a0 theta_ref) / act_b0 (Eq. 7
-    inverted), delta_rollref = (phi_d'' + k13 phi_d') / k12 (Eq. 9 inverted). The time
-    derivatives of theta_ref are exact (nested `jax.jvp` in t of polynomial / trig functions).
-    `t` may be a scalar or an array of times.
-    """
-    check_inversion(inversion)
-    t = jnp.asarray(t, dtype=jnp.result_type(float))
-    one = jnp.ones_like(t)
-    theta = lambda s: theta_reference(traj, s, model, inversion)
-    dtheta = lambda s: jax.jvp(theta, (s,), (one,))[1]
-    th, dth = jax.jvp(theta, (t,), (one,))
-    _, d2th = jax.jvp(dtheta, (t,), (one,))
-    coll = (d2th + model.act_a1 * dth + model.act_a0 * th) / model.act_b0
-    rd = traj.roll(t)
-    roll = (rd.d2phi + model.k13 * rd.dphi) / model.k12
-    return coll, roll
-
-
-def spacecraft_reference_sticks(x_s, t, params: Params, controller, model: Params,
-                                inversion: str = "linear"):
-    """Reference sticks along the spacecraft's simulated state (beyond SPEC; off by default).
-
-    The same inversion as `reference_sticks`, but of the spacecraft's own motion instead of
-    the desired trajectory: the emulator runs beside the spacecraft simulation, so it knows
-    x_s and the closed-loop vector field F(x, t) = f(x, clip(controller(t, x)), params). The
-    time derivatives of h_s (up to the 4th, needed by theta_ref'') and of theta_ref are exact
-    Lie derivatives along F, by nested `jax.jvp`; roll uses p_s and dp_s/dt = L / ixx_s.
-    This is what a feed-forward on the desired trajectory cannot see: the spacecraft's own
-    deviation from it (transients of Eq. 6, thrust limits, a landing algorithm under test).
-    """
-    check_inversion(inversion)
-    t = jnp.asarray(t, dtype=jnp.result_type(float))
-
-    def field(x, s):
-        f1, f2 = clip_thrust(*controller(s, x, params), params)
-        return spacecraft_dynamics(x, (f1, f2), params)
-
-    def along(g):
-        """d/dt of g(x(t), t) along the closed loop."""
-        return lambda x, s: jax.jvp(g, (x, s), (field(x, s), jnp.ones_like(s)))[1]
-
-    dh = lambda x, s: field(x, s).h
-    d2h = along(dh)
-    theta = lambda x, s: _theta(dh(x, s), d2h(x, s), x.phi, model, inversion)
-    dtheta = along(theta)
-    d2theta = along(dtheta)
-    coll = (d2theta(x_s, t) + model.act_a1 * dtheta(x_s, t)
-            + model.act_a0 * theta(x_s, t)) / model.act_b0
-    fx = field(x_s, t)
-    roll = (fx.p + model.k13 * fx.phi) / model.k12
-    return coll, roll
 
 
 def emulator_scalings(model: Params, mode: str):
@@ -207,6 +106,8 @@ class EmulatorOutput(NamedTuple):
     roll_newref: Any  # Eq. 16
     saturated: Any    # True when a stick was clipped at this step
     excess: Any       # |command - applied| summed over both sticks [rad] (0 when not clipped)
+    coll_ref: Any = None   # the reference sticks it was given [rad]
+    roll_ref: Any = None
 
 
 def emulator_init(like=0.0) -> EmulatorState:
@@ -263,4 +164,5 @@ def emulator_step(state: EmulatorState, inputs: EmulatorInput, gains: Gains, mod
     u = inputs.f1 - inputs.f2
     new = EmulatorState(state.i1 + u * dt, state.i2 + state.i1 * dt + u * dt**2 / 2,
                         pid_coll, pid_roll)
-    return new, EmulatorOutput(coll, roll, coll_emu, roll_emu, coll_new, roll_new, sat, excess)
+    return new, EmulatorOutput(coll, roll, coll_emu, roll_emu, coll_new, roll_new, sat, excess,
+                               inputs.coll_ref, inputs.roll_ref)

@@ -1,33 +1,101 @@
-"""Reading a gains file (written by `python -m tuning.tune`): the gains, their stick law and
-the simulate options that reproduce the tuned system. Used by the Monte-Carlo CLI; the tuner
-writes and checkpoints these files (tuning.gainsfile)."""
+"""The gains file (SPEC section 9): one module reads and writes it, for the tuner, the
+evaluator, Monte-Carlo and every later command.
+
+    {"schema_version": 2,
+     "mode": "paper" | "literal" | "feedback",
+     "gains": {k_coll, kd_coll, ki_coll, k_roll, kd_roll, ki_roll, d, d1},   exactly these 8
+     "options": {simulate keyword: JSON value, ...},
+     ... anything else under other top-level keys (config, loss_history, checkpoint, ...)}
+
+so that `simulate(traj, Gains(**gains), params, mode=mode, **options)` reproduces the tuned
+system. Version 1 is the same layout without "schema_version" (files written before it was
+added) and is read as is; a newer version is refused with a message naming it. Files are
+written atomically (temporary file + fsync + os.replace).
+"""
 from __future__ import annotations
 
 import json
 import math
+import os
+import platform
+import tempfile
 
-from .emulator import MODES, Gains
-from .simulate import check_simulate_options
+import jax
+import numpy as np
 
-__all__ = ["SIM_OPTIONS", "GainsFileError", "check_options", "load_gains_file"]
+from .emulator import Gains
+from .options import MODES, check_options
 
-#: simulate keywords a gains file may record in "options", with their defaults.
-SIM_OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired"}
+__all__ = ["SCHEMA_VERSION", "GainsFileError", "load_gains_file", "read_gains_file",
+           "write_gains_file", "gains_payload", "write_json_atomic", "encode_tree",
+           "decode_tree", "versions"]
+
+SCHEMA_VERSION = 2
 
 
 class GainsFileError(ValueError):
     """An unreadable, incomplete or invalid gains file."""
 
 
-def check_options(options: dict) -> dict:
-    """Validate simulate options eagerly, with simulate's own messages."""
-    unknown = sorted(set(options) - set(SIM_OPTIONS))
-    if unknown:
-        raise ValueError(f"unknown simulate option(s) {unknown}; allowed: {sorted(SIM_OPTIONS)}")
-    full = {**SIM_OPTIONS, **options}
-    check_simulate_options(full["dt"], None, "paper", full["saturate"], full["inversion"], None,
-                           None, full["reference"])
-    return options
+def versions() -> dict:
+    import optax
+    from . import __version__
+    return {"jaxemu": __version__, "jax": jax.__version__, "optax": optax.__version__,
+            "numpy": np.__version__, "python": platform.python_version()}
+
+
+def write_json_atomic(path: str, payload: dict) -> None:
+    """Write `payload` as JSON so that `path` is always either the old or the new file."""
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=d)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, indent=1, allow_nan=False)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def encode_tree(tree) -> dict:
+    """Leaves of a pytree as exact JSON numbers (float32 values are exact in float64)."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return {"leaves": [np.asarray(x).tolist() for x in leaves],
+            "dtypes": [str(np.asarray(x).dtype) for x in leaves]}
+
+
+def decode_tree(enc: dict, template):
+    """Inverse of `encode_tree`, onto the structure of `template`."""
+    treedef = jax.tree_util.tree_structure(template)
+    if len(enc["leaves"]) != treedef.num_leaves:
+        raise GainsFileError("checkpoint does not match this optimiser's state")
+    leaves = [jax.numpy.asarray(np.asarray(v, dtype=dt)) for v, dt in
+              zip(enc["leaves"], enc["dtypes"])]
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def gains_payload(mode: str, gains: Gains, options: dict, **extra) -> dict:
+    """The file's content: schema version, mode, the 8 gains, the simulate options, extras."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    check_options(dict(options))
+    clash = sorted(set(extra) & {"schema_version", "mode", "gains", "options"})
+    if clash:
+        raise ValueError(f"extra keys {clash} would overwrite the gains file's own")
+    return {"schema_version": SCHEMA_VERSION, "mode": mode,
+            "gains": {k: float(v) for k, v in zip(Gains._fields, gains)},
+            "options": dict(options), **extra}
+
+
+def write_gains_file(path: str, mode: str, gains: Gains, options: dict, **extra) -> dict:
+    """Write a gains file atomically; returns the payload."""
+    payload = gains_payload(mode, gains, options, **extra)
+    write_json_atomic(path, payload)
+    return payload
 
 
 def load_gains_file(path: str) -> dict:
@@ -45,13 +113,23 @@ def load_gains_file(path: str) -> dict:
                              f"(line {e.lineno})") from None
     if not isinstance(payload, dict):
         raise GainsFileError(f"gains file {path!r} must hold a JSON object")
+    version = payload.get("schema_version", 1)
+    if isinstance(version, bool) or version not in (1, SCHEMA_VERSION):
+        raise GainsFileError(f"gains file {path!r} has schema_version {version!r}; this "
+                             f"jaxemu reads versions 1 to {SCHEMA_VERSION}")
     for key in ("gains", "mode"):
         if key not in payload:
             raise GainsFileError(f"gains file {path!r} has no {key!r} entry")
     g = payload["gains"]
-    missing = [k for k in Gains._fields if not isinstance(g, dict) or k not in g]
+    if not isinstance(g, dict):
+        raise GainsFileError(f"gains file {path!r}: gains must be an object")
+    missing = [k for k in Gains._fields if k not in g]
     if missing:
         raise GainsFileError(f"gains file {path!r}: gains lack {missing}")
+    extra = sorted(set(g) - set(Gains._fields))
+    if extra:
+        raise GainsFileError(f"gains file {path!r}: unknown gains {extra}; exactly "
+                             f"{list(Gains._fields)}")
     vals = []
     for k in Gains._fields:
         v = g[k]
@@ -69,4 +147,9 @@ def load_gains_file(path: str) -> dict:
         check_options(options)
     except (ValueError, TypeError) as e:
         raise GainsFileError(f"gains file {path!r}: {e}") from None
-    return {**payload, "gains": Gains(*vals), "options": options}
+    return {**payload, "gains": Gains(*vals), "options": options,
+            "schema_version": version}
+
+
+#: The same function under the tuner's name.
+read_gains_file = load_gains_file

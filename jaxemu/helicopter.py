@@ -11,11 +11,13 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from .components import component, static
 from .integrate import rk4_step
 from .params import Params
 
-__all__ = ["HelicopterState", "Sticks", "helicopter_dynamics", "helicopter_init", "rotor_thrust",
-           "helicopter_step", "transfer_functions"]
+__all__ = ["HelicopterState", "Sticks", "Wind", "HelicopterInput", "helicopter_dynamics",
+           "helicopter_init", "rotor_thrust", "helicopter_step", "transfer_functions",
+           "Helicopter"]
 
 
 class HelicopterState(NamedTuple):
@@ -34,6 +36,18 @@ class Sticks(NamedTuple):
     roll: Any   # roll cyclic delta_roll [rad]
 
 
+class Wind(NamedTuple):
+    """Air-mass velocity at the helicopter (gusts; 0 in SPEC's model)."""
+    w: Any = 0.0   # upward [m/s]
+    v: Any = 0.0   # towards +y [m/s]
+
+
+class HelicopterInput(NamedTuple):
+    """What the helicopter is driven by over one step: the applied sticks and the wind."""
+    sticks: Sticks
+    wind: Wind = Wind()
+
+
 def helicopter_init(h0, phi0, params: Params) -> HelicopterState:
     """At rest at (h0, phi0), theta0 = theta_hover of `params`, dtheta0 = 0 (SPEC section 6)."""
     h0 = jnp.asarray(h0) + 0.0 * params.m_h
@@ -48,14 +62,17 @@ def rotor_thrust(theta0, params: Params):
 
 
 def helicopter_dynamics(x: HelicopterState, u, params: Params) -> HelicopterState:
-    """dx/dt for sticks u = (delta_coll, delta_roll): Eq. 7, the planar body, Eq. 9.
+    """dx/dt: Eq. 7, the planar body, Eq. 9.
 
-    Optionally u = (delta_coll, delta_roll, w_g, v_g): a vertical and lateral gust [m/s]
-    (air-mass velocity, upward and +y), entering through the damping derivatives as
-    z_w (v - w_g) and y_v (v_y - v_g) (Monte-Carlo disturbances; 0 in SPEC's model).
+    `u` is a `HelicopterInput(sticks, wind)`, or the sticks alone (`Sticks` or any
+    `(delta_coll, delta_roll)` pair) in still air. The wind (air-mass velocity [m/s], upward
+    and +y) enters through the damping derivatives as z_w (v - w) and y_v (v_y - v)
+    (Monte-Carlo gusts; still air in SPEC's model).
     """
-    d_coll, d_roll = u[0], u[1]
-    w_g, v_g = (u[2], u[3]) if len(u) > 2 else (0.0, 0.0)
+    if isinstance(u, HelicopterInput):
+        (d_coll, d_roll), (w_g, v_g) = u.sticks, u.wind
+    else:
+        (d_coll, d_roll), w_g, v_g = u, 0.0, 0.0
     gamma = rotor_thrust(x.theta0, params)
     c, s = jnp.cos(x.phi), jnp.sin(x.phi)
     return HelicopterState(
@@ -70,14 +87,29 @@ def helicopter_dynamics(x: HelicopterState, u, params: Params) -> HelicopterStat
     )
 
 
-def helicopter_step(x: HelicopterState, sticks, params: Params, *, dt):
-    """Scan body: RK4 over one step with the sticks (and optional gusts) held. Returns
-    `(x_next, x)`.
+def helicopter_step(x: HelicopterState, u, params: Params, *, dt):
+    """Scan body: RK4 over one step with the input held (`Sticks`, or a `HelicopterInput`
+    with wind). Returns `(x_next, x)`.
 
     Use it to fly the helicopter on recorded sticks:
     `lax.scan(lambda x, u: helicopter_step(x, u, params, dt=0.01), x0, Sticks(coll, roll))`.
     """
-    return rk4_step(helicopter_dynamics, x, tuple(sticks), params, dt), x
+    u = u if isinstance(u, HelicopterInput) else Sticks(*u)
+    return rk4_step(helicopter_dynamics, x, u, params, dt), x
+
+
+@component
+class Helicopter:
+    """The helicopter plant as a component (SPEC sections 3 and 6): `step(x_h,
+    HelicopterInput, params) -> (x_next, x_h)` advances over one step `dt` [s], input held."""
+
+    dt: float = static(0.01)
+
+    def init(self, h0, phi0, params: Params) -> HelicopterState:
+        return helicopter_init(h0, phi0, params)
+
+    def step(self, x: HelicopterState, u, params: Params):
+        return helicopter_step(x, u, params, dt=self.dt)
 
 
 def transfer_functions(params: Params) -> dict:

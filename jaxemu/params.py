@@ -15,6 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .components import is_concrete
+
 __all__ = ["Params", "paper_params", "mars_params", "validate_params", "is_concrete"]
 
 
@@ -100,11 +102,6 @@ _POSITIVE = ("g_s", "m_s", "ixx_s", "g_h", "m_h", "k_nl", "c_atm", "act_a0", "ac
 _NON_NEGATIVE = ("k_z", "k_w", "k_phi", "k_p", "act_a1", "k13")
 _MAY_BE_INFINITE = ("f_min", "f_max")
 _ORDERED = (("f_min", "f_max"), ("coll_min", "coll_max"), ("roll_min", "roll_max"))
-
-
-def is_concrete(x) -> bool:
-    """True when `x` holds values (not a tracer), so it can be checked eagerly."""
-    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
 
 
 def validate_params(p: Params, name: str = "params") -> Params:

@@ -9,13 +9,14 @@ from typing import Any, Callable, NamedTuple
 
 import jax.numpy as jnp
 
+from .components import component, static
 from .integrate import rk4_step
 from .params import Params
 from .trajectory import Trajectory
 
 __all__ = ["SpacecraftState", "SpacecraftOutput", "spacecraft_dynamics", "spacecraft_init",
-           "thrust_to_wrench", "wrench_to_thrust", "clip_thrust", "trajectory_controller",
-           "spacecraft_acceleration_z", "spacecraft_advance", "spacecraft_step"]
+           "thrust_to_wrench", "wrench_to_thrust", "clip_thrust", "spacecraft_acceleration_z",
+           "spacecraft_advance", "spacecraft_step", "spacecraft_at_rest", "Spacecraft"]
 
 Controller = Callable[[Any, "SpacecraftState", Params], tuple]
 
@@ -32,14 +33,18 @@ class SpacecraftState(NamedTuple):
 class SpacecraftOutput(NamedTuple):
     f1: Any      # clipped thrust of thruster 1 [N]
     f2: Any      # clipped thrust of thruster 2 [N]
-    d2z: Any     # Eq. 15's d2z_s/dt2 [m/s^2], positive down
 
 
 def spacecraft_init(traj: Trajectory, params: Params) -> SpacecraftState:
     """At rest at the trajectory's start (SPEC section 6)."""
-    h0 = -jnp.asarray(traj.z0) + 0.0 * params.g_s
+    return spacecraft_at_rest(-jnp.asarray(traj.z0), traj.phi0, params)
+
+
+def spacecraft_at_rest(h0, phi0, params: Params, y0=0.0) -> SpacecraftState:
+    """At rest at altitude h0 [m], roll phi0 [rad], lateral position y0 [m]."""
+    h0 = jnp.asarray(h0) + 0.0 * params.g_s
     z = 0.0 * h0
-    return SpacecraftState(h0, z, jnp.asarray(traj.phi0) + z, z, z, z)
+    return SpacecraftState(h0, z, jnp.asarray(phi0) + z, z, jnp.asarray(y0) + z, z)
 
 
 def thrust_to_wrench(f1, f2, params: Params):
@@ -72,25 +77,6 @@ def spacecraft_dynamics(x: SpacecraftState, u, params: Params) -> SpacecraftStat
     )
 
 
-def trajectory_controller(traj: Trajectory) -> Controller:
-    """The multi-stage P controller of Eq. 6 / Figure 2 tracking `traj`, as `(t, x_s, params)`.
-
-    w_ref = ff dh_d/dt + k_z (h_d - h);    Z = k_w m_s (w_ref - w) + m_s g_s cos(phi)
-    p_ref = ff dphi_d/dt + k_phi (phi_d - phi);  L = ixx_s k_p (p_ref - p)
-    Returns the unclipped (F1, F2) of Eq. 5 inverted.
-    """
-    def controller(t, x: SpacecraftState, params: Params):
-        hd, rd = traj.height(t), traj.roll(t)
-        ff = params.feedforward
-        w_ref = ff * hd.dh + params.k_z * (hd.h - x.h)
-        Z = params.k_w * params.m_s * (w_ref - x.w) + params.m_s * params.g_s * jnp.cos(x.phi)
-        p_ref = ff * rd.dphi + params.k_phi * (rd.phi - x.phi)
-        L = params.ixx_s * params.k_p * (p_ref - x.p)
-        return wrench_to_thrust(Z, L, params)
-
-    return controller
-
-
 def spacecraft_acceleration_z(x: SpacecraftState, f1, f2, params: Params):
     """Eq. 15's d2z_s/dt2 = -cos(phi) (-g_s cos(phi) + (F1+F2)/m_s) [m/s^2, positive down].
 
@@ -106,12 +92,23 @@ def spacecraft_advance(x: SpacecraftState, f1, f2, params: Params, dt) -> Spacec
 
 
 def spacecraft_step(x: SpacecraftState, t, params: Params, *, dt, controller: Controller):
-    """Scan body: controller at t_k, thruster limits, RK4 over [t_k, t_k + dt].
-
-    Returns `(x_next, SpacecraftOutput(f1, f2, d2z))` where f1, f2 are the clipped thrusts
-    held over the step and d2z the Eq. 15 acceleration at t_k.
+    """Scan body with a stateless controller `(t, x_s, params) -> (F1, F2)`: controller at
+    t_k, thruster limits, RK4 over [t_k, t_k + dt]. Returns `(x_next, SpacecraftOutput(f1,
+    f2))`, the clipped thrusts held over the step. (The closed loop uses `Spacecraft`.)
     """
-    f1, f2 = controller(t, x, params)
-    f1, f2 = clip_thrust(f1, f2, params)
-    out = SpacecraftOutput(f1, f2, spacecraft_acceleration_z(x, f1, f2, params))
-    return spacecraft_advance(x, f1, f2, params, dt), out
+    f1, f2 = clip_thrust(*controller(t, x, params), params)
+    return spacecraft_advance(x, f1, f2, params, dt), SpacecraftOutput(f1, f2)
+
+
+@component
+class Spacecraft:
+    """The spacecraft plant as a component (SPEC sections 2 and 6): `step(x_s, (F1, F2),
+    params) -> (x_next, x_s)` advances over one step `dt` [s] with the clipped thrusts held."""
+
+    dt: float = static(0.01)
+
+    def init(self, h0, phi0, params: Params, y0=0.0) -> SpacecraftState:
+        return spacecraft_at_rest(h0, phi0, params, y0)
+
+    def step(self, x: SpacecraftState, thrust, params: Params):
+        return spacecraft_advance(x, thrust[0], thrust[1], params, self.dt), x

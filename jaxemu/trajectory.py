@@ -14,7 +14,7 @@ import numpy as np
 
 from .params import is_concrete
 
-__all__ = ["Trajectory", "landing_trajectory", "HeightSample", "RollSample",
+__all__ = ["Trajectory", "landing_trajectory", "HeightSample", "RollSample", "HeldTrajectory",
            "TRIAL_1", "TRIAL_2", "paper_trial"]
 
 
@@ -79,6 +79,36 @@ class Trajectory:
         _, _, _, _, b0, b1 = self.coefficients()
         phi = b0 + b1 * t
         return RollSample(phi, b1 + 0.0 * t, 0.0 * phi)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class HeldTrajectory:
+    """A `Trajectory` held at its end after `t_hold` [s] (the padded steps past a trajectory's
+    own n = round(tf/dt) steps in a batch of different tf; never inside its own [0, tf])."""
+
+    traj: Trajectory
+    t_hold: Any
+
+    @property
+    def zf(self):
+        return self.traj.zf
+
+    def height(self, t) -> HeightSample:
+        s = self.traj.height(t)
+        hf = -self.traj.zf + 0.0 * s.h
+        hold = HeightSample(hf, 0.0 * s.h, 0.0 * s.h, 0.0 * s.h, 0.0 * s.h)
+        return HeightSample(*(jnp.where(t > self.t_hold, b, a) for a, b in zip(s, hold)))
+
+    def roll(self, t) -> RollSample:
+        s = self.traj.roll(t)
+        hold = RollSample(self.traj.phif + 0.0 * s.phi, 0.0 * s.phi, 0.0 * s.phi)
+        return RollSample(*(jnp.where(t > self.t_hold, b, a) for a, b in zip(s, hold)))
+
+    @classmethod
+    def for_steps(cls, traj: Trajectory, dt: float) -> "HeldTrajectory":
+        """Held after its own round(tf/dt) steps (half a step later, so t_n itself is not)."""
+        return cls(traj, (jnp.round(traj.tf / dt) + 0.5) * dt)
 
 
 def landing_trajectory(z0, phi0, tf, zf=0.0, phif=0.0) -> Trajectory:

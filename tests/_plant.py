@@ -27,3 +27,14 @@ def scipy_rollout(f, x0, us, params, dt):
 def hold(coarse, m):
     """Inputs held constant over coarse intervals, resampled for a step m times finer."""
     return np.repeat(np.asarray(coarse), m, axis=0)
+
+
+def collective_reference_of_motion(tau, h, t0, params):
+    """delta_collref of SPEC section 5's linear inversion from samples h(tau) of a smooth
+    altitude history around t0: derivatives up to the 4th from a degree-9 polynomial fit."""
+    poly = np.polynomial.Polynomial.fit(np.asarray(tau) - t0, np.asarray(h), 9)
+    dh, d2h, d3h, d4h = (float(poly.deriv(k)(0.0)) for k in (1, 2, 3, 4))
+    th = params.theta_hover + (d2h - params.z_w * dh) / params.z_theta
+    dth = (d3h - params.z_w * d2h) / params.z_theta
+    d2th = (d4h - params.z_w * d3h) / params.z_theta
+    return (d2th + params.act_a1 * dth + params.act_a0 * th) / params.act_b0

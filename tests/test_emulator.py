@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import jaxemu as je
+from _plant import collective_reference_of_motion
 
 
 def _inputs(**kw):
@@ -158,13 +159,7 @@ def test_spacecraft_reference_uses_exact_derivatives_of_its_motion(x64, params, 
                     dense_output=True)
     lo = max(t0 - 0.1, 0.0)
     tau = np.linspace(lo, lo + 0.2, 81)
-    h = sol.sol(tau)[0]
-    poly = np.polynomial.Polynomial.fit(tau - t0, h, 9)
-    dh, d2h, d3h, d4h = (float(poly.deriv(k)(0.0)) for k in (1, 2, 3, 4))
-    th = params.theta_hover + (d2h - params.z_w * dh) / params.z_theta
-    dth = (d3h - params.z_w * d2h) / params.z_theta
-    d2th = (d4h - params.z_w * d3h) / params.z_theta
-    expect = (d2th + 21 * dth + 225 * th) / 225
+    expect = collective_reference_of_motion(tau, sol.sol(tau)[0], t0, params)
     xs = je.SpacecraftState(*sol.sol(t0))
     coll, roll = je.spacecraft_reference_sticks(xs, t0, params, ctrl, params, "linear")
     assert float(coll) == pytest.approx(float(expect), rel=1e-6, abs=1e-7)

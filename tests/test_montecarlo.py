@@ -113,6 +113,8 @@ def test_mars_preset_runs():
     (dict(n=10, dist=ScenarioDist(m_h=1.0)), "non-positive m_h"),
     (dict(n=10, dist=ScenarioDist(z0=(-300.0, -200.0), tf=(2.0, 3.0))), "no feasible"),
     (dict(n=10, mode="fast"), "mode must be one of"),
+    (dict(n=10, dt=True), "dt must be a positive"),
+    (dict(n=10, inversion="cubic"), "inversion must be one of"),
 ])
 def test_bad_inputs_are_rejected(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -84,7 +84,11 @@ def test_gradient_wrt_params_matches_central_differences(x64, params, name):
     v = getattr(params, name)
     h = 1e-6 * abs(v)
     fd = (f(params.replace(**{name: v + h})) - f(params.replace(**{name: v - h}))) / (2 * h)
-    assert float(grad) == pytest.approx(float(fd), rel=1e-4)
+    # the central difference carries one ulp of the loss per 2h of roundoff: for `arm`, whose
+    # effect cancels analytically in Eq. 5 (L = arm (F1 - F2) of thrusts mixed with the same
+    # arm), the difference is that roundoff alone
+    noise = 2 * np.finfo(float).eps * abs(float(f(params))) / (2 * h)
+    assert float(grad) == pytest.approx(float(fd), rel=1e-4, abs=max(noise, 1e-12))
 
 
 def test_jit_vmap_grad_composes(x64, params):

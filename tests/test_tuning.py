@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from tuning import batches, evaluate, gainsfile, optim
+from jaxemu import gainsfile
+from tuning import batches, evaluate, optim
 from tuning.batches import Ranges
 from tuning.loss import LossConfig, batch_loss
 from tuning.tune import TuneConfig, main, tune
@@ -245,3 +246,26 @@ def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):
     cfg = TuneConfig.from_dict(gf["config"])
     p = tune(cfg, str(out), progress=False, resume=True, stop_after=1)
     assert p["checkpoint"]["step"] == step + 1 and len(p["loss_history"]) == step + 1
+
+
+def test_resume_with_a_different_option_says_so(tmp_path, capsys):
+    out = str(tmp_path / "g.json")
+    argv = ["--steps", "2", "--batch", "2", "--z0", "-8", "-4", "--tf", "2", "2", "--out", out,
+            "--no-progress", "--no-report"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main(["--resume", "--out", out, "--steps", "5", "--no-progress", "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert "--steps 5 (stored: 2)" in err
+    # the same values, or none, are fine
+    assert main(["--resume", "--out", out, "--steps", "2", "--no-progress", "--no-report"]) == 0
+
+
+def test_paper_protocol_freezes_the_other_gains_with_multi_transform(tmp_path):
+    p = tune(_cfg(steps=4, protocol="paper"), str(tmp_path / "g.json"), progress=False)
+    from tuning.report import stage1_gains
+    s1 = stage1_gains(p)
+    start = je.default_gains("paper")
+    assert (s1.d, s1.d1) == (start.d, start.d1)            # stage 1 trains the PID only
+    final = je.Gains(*(p["gains"][k] for k in je.Gains._fields))
+    assert final[:6] == pytest.approx(tuple(float(v) for v in s1[:6]), rel=1e-6)  # stage 2: D, D1

@@ -1,62 +1,27 @@
-"""Batches of landing trajectories for tuning: ranges of z0, phi0, tf, feasible ones only.
-
-A cubic descent of |z0| metres in tf seconds needs a peak acceleration of 6 |z0| / tf^2
-(Eq. 1 at t = 0 and t = tf); trajectories above `amax` are dropped.
+"""Batches of landing trajectories for tuning over `jaxemu.Ranges`, feasible ones only
+(`jaxemu.feasible`: 6 |z0| / tf^2 <= amax), and the cases file of the evaluator.
 """
 from __future__ import annotations
 
 import csv
-import dataclasses
-import math
 
 import jax
 import numpy as np
 
 import jaxemu as je
+from jaxemu.scenarios import Ranges, feasible
 
 __all__ = ["Ranges", "default_ranges", "feasible", "random_batch", "grid_batch",
            "heldout_batch", "read_cases", "as_arrays"]
 
 
-@dataclasses.dataclass(frozen=True)
-class Ranges:
-    """Closed ranges [lo, hi] of z0 [m] (positive down, so negative), phi0 [rad], tf [s], and
-    the largest allowed peak acceleration amax [m/s^2] (6 |z0| / tf^2 <= amax)."""
-    z0: tuple = (-300.0, -30.0)
-    phi0: tuple = (-math.pi / 5, math.pi / 5)
-    tf: tuple = (8.0, 20.0)
-    amax: float = 12.0
-
-    def __post_init__(self):
-        for name in ("z0", "phi0", "tf"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-                raise ValueError(f"{name} range must be finite with lo <= hi, got {(lo, hi)}")
-        if self.tf[0] <= 0:
-            raise ValueError(f"tf range must be > 0 s, got {self.tf}")
-        if not self.amax > 0:
-            raise ValueError(f"amax must be > 0 m/s^2, got {self.amax}")
-
-    def to_dict(self):
-        return {"z0": list(self.z0), "phi0": list(self.phi0), "tf": list(self.tf),
-                "amax": self.amax}
-
-    @classmethod
-    def from_dict(cls, d):
-        return cls(tuple(d["z0"]), tuple(d["phi0"]), tuple(d["tf"]), float(d["amax"]))
-
-
 def default_ranges(mode: str) -> Ranges:
     """`feedback`: z0 in [-300, -30] m, phi0 in [-pi/5, pi/5], tf in [8, 20] s. `paper` and
     `literal` (the paper's setting): tf = 10 s, z0 in [-200, -50] m."""
-    je.emulator.check_mode(mode)
+    je.options.check_mode(mode)
     if mode == "feedback":
         return Ranges()
     return Ranges(z0=(-200.0, -50.0), tf=(10.0, 10.0))
-
-
-def feasible(z0, tf, amax: float):
-    return 6.0 * np.abs(np.asarray(z0)) / np.asarray(tf) ** 2 <= amax + 1e-12
 
 
 def _traj(z0, phi0, tf) -> je.Trajectory:

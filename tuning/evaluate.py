@@ -17,9 +17,10 @@ import numpy as np
 
 import jaxemu as je
 
+from jaxemu.gainsfile import GainsFileError, read_gains_file, write_json_atomic
+from jaxemu.options import OPTIONS
+
 from .batches import Ranges, as_arrays, default_ranges, heldout_batch, read_cases
-from .gainsfile import GainsFileError, read_gains_file, write_json_atomic
-from jaxemu.gainsfile import SIM_OPTIONS
 
 __all__ = ["evaluate_cases", "summarise", "main"]
 
@@ -30,14 +31,14 @@ def evaluate_cases(gains: je.Gains, cases: je.Trajectory, *, mode: str, options:
                    params: je.Params | None = None, chunk: int = 512) -> dict:
     """Per-case errors as NumPy arrays (keys CASE_KEYS + "diverged"), in the order of `cases`."""
     params = je.paper_params() if params is None else params
-    opts = {**SIM_OPTIONS, **options}
+    opts = {**OPTIONS, **options}
     n = je.n_steps_for(cases.tf, opts["dt"])
 
     @jax.jit
     def run(tr):
-        r = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n, **opts))(tr)
-        e = je.tracking_errors(r)
-        return {**{k: getattr(e, k) for k in CASE_KEYS}, "diverged": r.diverged}
+        e = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n,
+                                           observer=je.SaveMetrics(), **opts))(tr)
+        return {**{k: getattr(e, k) for k in CASE_KEYS}, "diverged": e.diverged}
 
     z0, phi0, tf = as_arrays(cases)
     parts = []

@@ -1,23 +1,27 @@
-"""The tuning loss on `jaxemu.simulate` under `jit(vmap(...))`.
+"""The tuning loss, on the rollout engine's metrics-only path (`observer=SaveMetrics()`, with
+`checkpoint` segments), so its memory does not grow with the horizon but for one carry a
+segment.
 
-Per trajectory: time average over its valid samples of (e_z / z_scale)^2 + (e_phi / phi_scale)^2,
-plus optional stick-effort and saturation terms. Over the batch: the mean, or a soft maximum
-(power mean of exponent `worst_p` > 1, which tends to the max as p grows) so that the worst
-trajectory is not averaged away.
+Per trajectory (`jaxemu.metrics`' means over its valid samples and input steps):
+    mse_ez / z_scale^2 + mse_ephi / phi_scale^2 + effort * mse_stick_rate
+      + saturation * mse_excess
+Over the batch: the mean, a soft maximum (power mean of exponent `worst_p` > 1), or the CVaR.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 import jaxemu as je
-from jaxemu.gainsfile import SIM_OPTIONS, check_options
+from jaxemu.options import OPTIONS
 
 __all__ = ["LossConfig", "LossAux", "trajectory_losses", "reduce_batch", "batch_loss",
-           "SIM_OPTIONS", "check_options"]
+           "checkpoint_segment"]
+
 
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
@@ -49,26 +53,19 @@ class LossConfig:
 
 class LossAux(NamedTuple):
     per_trajectory: Any   # (B,) loss of each trajectory
-    diverged: Any         # (B,) rollout.diverged
+    diverged: Any         # (B,) status != ok
     max_ez: Any           # (B,)
     max_ephi: Any
+    status: Any           # (B,) jaxemu.Status codes
 
 
-def trajectory_losses(r: je.Rollout, cfg: LossConfig, dt: float):
-    """(B,) loss of each trajectory of a batched rollout."""
-    m = r.valid
-    cnt = jnp.sum(m, axis=-1)
-    ez = jnp.where(m, r.z_h - r.z_s, 0.0) / cfg.z_scale
-    ephi = jnp.where(m, r.phi_h - r.phi_s, 0.0) / cfg.phi_scale
-    loss = jnp.sum(ez**2 + ephi**2, axis=-1) / cnt
-    mu = m[..., :-1]
-    cnt_u = jnp.sum(mu, axis=-1)
+def trajectory_losses(e: je.TrackingErrors, cfg: LossConfig):
+    """(B,) loss of each trajectory from its `TrackingErrors`."""
+    loss = e.mse_ez / cfg.z_scale**2 + e.mse_ephi / cfg.phi_scale**2
     if cfg.effort:
-        rate = lambda s: jnp.diff(s, axis=-1, prepend=s[..., :1]) / dt
-        eff = jnp.where(mu, rate(r.delta_coll) ** 2 + rate(r.delta_roll) ** 2, 0.0)
-        loss = loss + cfg.effort * jnp.sum(eff, axis=-1) / cnt_u
+        loss = loss + cfg.effort * e.mse_stick_rate
     if cfg.saturation:
-        loss = loss + cfg.saturation * jnp.sum(jnp.where(mu, r.stick_excess**2, 0.0), -1) / cnt_u
+        loss = loss + cfg.saturation * e.mse_excess
     return loss
 
 
@@ -82,19 +79,28 @@ def reduce_batch(per, cfg: LossConfig):
     return top * jnp.mean((per / top) ** cfg.worst_p) ** (1.0 / cfg.worst_p)
 
 
+def checkpoint_segment(n_steps: int) -> int | None:
+    """Rematerialisation segment of a gradient over n steps: ceil(sqrt(n)) (memory
+    ~ 2 sqrt(n) step carries instead of n steps of residuals); None for short horizons."""
+    return None if n_steps <= 256 else int(math.ceil(math.sqrt(n_steps)))
+
+
 def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: LossConfig, *,
                mode: str, n_steps: int, options: dict, model: je.Params | None = None,
-               params_batched: bool = False):
+               params_batched: bool = False, controller=None, checkpoint="auto"):
     """Scalar loss of `gains` over `batch` and its `LossAux`, differentiable in gains and params.
     The batch runs under `vmap`; with `params_batched=True`, `params` carries one set per
     trajectory along the same leading axis (robust tuning over model uncertainty), while
-    `model` (default: nominal `params`) stays unbatched."""
-    opts = {**SIM_OPTIONS, **options}
+    `model` (default: nominal `params`) stays unbatched. `controller` replaces Eq. 6 (any
+    controller of `jaxemu.controller`); `checkpoint` is the rematerialisation segment
+    ("auto": `checkpoint_segment(n_steps)`)."""
+    opts = {**OPTIONS, **options}
     if params_batched and model is None:
         raise ValueError("params_batched=True needs an unbatched nominal model")
+    seg = checkpoint_segment(n_steps) if checkpoint == "auto" else checkpoint
     sim = lambda tr, p: je.simulate(tr, gains, p, mode=mode, n_steps=n_steps, model=model,
-                                    **opts)
-    r = jax.vmap(sim, in_axes=(0, 0 if params_batched else None))(batch, params)
-    per = trajectory_losses(r, cfg, opts["dt"])
-    e = je.tracking_errors(r)
-    return reduce_batch(per, cfg), LossAux(per, r.diverged, e.max_ez, e.max_ephi)
+                                    controller=controller, checkpoint=seg,
+                                    observer=je.SaveMetrics(), **opts)
+    e = jax.vmap(sim, in_axes=(0, 0 if params_batched else None))(batch, params)
+    per = trajectory_losses(e, cfg)
+    return reduce_batch(per, cfg), LossAux(per, e.diverged, e.max_ez, e.max_ephi, e.status)

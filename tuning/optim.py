@@ -1,11 +1,14 @@
-"""Parameterisation of the gains, the optax optimiser, and the guarded update.
+"""Parameterisation of the gains, the optax optimiser on the `Gains` pytree, and the guarded
+update.
 
-The optimiser works on theta = gains / scale. The scale of gain i is sqrt(L0 / |d2L/dg_i^2|)
-at the starting gains (the Hessian diagonal, by forward-over-reverse autodiff): on the
-quadratic model, moving that gain alone by its scale raises the loss by L0 / 2, so one unit of
-theta means the same in every coordinate. The starting gains themselves are a poor scale: in `paper` mode k_roll = 1 while
-its scale is 2e-3, and `literal` mode's gains span ~1e-5..1e2. Where the
-curvature is zero or not finite, a mode-specific typical size is used instead.
+The optimiser works on theta = gains / scale, a `Gains` pytree. The scale of gain i is
+sqrt(L0 / |d2L/dg_i^2|) at the starting gains (the Hessian diagonal, by forward-over-reverse
+autodiff): on the quadratic model, moving that gain alone by its scale raises the loss by
+L0 / 2, so one unit of theta means the same in every coordinate. The starting gains
+themselves are a poor scale: in `paper` mode k_roll = 1 while its scale is 2e-3, and `literal`
+mode's gains span ~1e-5..1e2. Where the curvature is zero or not finite, a mode-specific
+typical size is used instead. Frozen gains (the paper protocol's stages) are labelled for
+`optax.multi_transform` and get zero updates.
 """
 from __future__ import annotations
 
@@ -18,20 +21,21 @@ import optax
 
 import jaxemu as je
 
-__all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta", "from_theta", "make_optimizer",
-           "step_size", "scale_step_size", "GuardState", "guarded_step", "PID_MASK", "D_MASK",
-           "ALL_MASK"]
+__all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta",
+           "from_theta", "make_optimizer", "step_size", "scale_step_size", "GuardState",
+           "guarded_step", "PID_MASK", "D_MASK", "ALL_MASK", "all_finite"]
 
-#: Typical size of each gain per mode, used where the starting gain is 0.
+#: Typical size of each gain per mode, used where the curvature gives no scale.
 FALLBACK_SCALES = {
     "paper": je.Gains(1.0, 0.01, 1.0, 1.0, 0.01, 1.0, 1e-3, 0.1),
     "feedback": je.Gains(0.1, 0.04, 0.05, 1.0, 0.2, 0.5, 1e-3, 0.01),
     "literal": je.Gains(3e-5, 3e-6, 3e-5, 1e-4, 4e-4, 1e-4, 1e-3, 0.1),
 }
 
-ALL_MASK = np.ones(8)
-PID_MASK = np.array([1, 1, 1, 1, 1, 1, 0, 0], float)
-D_MASK = np.array([0, 0, 0, 0, 0, 0, 1, 1], float)
+#: Which gains a stage trains (True) and freezes (False).
+ALL_MASK = je.Gains(*[True] * 8)
+PID_MASK = je.Gains(*[True] * 6, False, False)
+D_MASK = je.Gains(*[False] * 6, True, True)
 
 
 def gain_scales(mode: str, start: je.Gains) -> np.ndarray:
@@ -62,56 +66,65 @@ def curvature_scales(loss_of_gains, start: je.Gains, mode: str, diag_fn=None) ->
     return np.where(np.isfinite(w) & (w > 0), w, fb)
 
 
-def to_theta(gains: je.Gains, scales) -> jax.Array:
-    return jnp.asarray(np.asarray(gains, float) / scales, dtype=jnp.result_type(float))
+def to_theta(gains: je.Gains, scales) -> je.Gains:
+    dt = jnp.result_type(float)
+    return je.Gains(*(jnp.asarray(float(g) / float(s), dtype=dt) for g, s in zip(gains, scales)))
 
 
-def from_theta(theta, scales) -> je.Gains:
-    g = theta * jnp.asarray(scales, dtype=theta.dtype)
-    return je.Gains(*(g[i] for i in range(8)))
+def from_theta(theta: je.Gains, scales) -> je.Gains:
+    return je.Gains(*(t * jnp.asarray(s, dtype=jnp.result_type(t)) for t, s in
+                      zip(theta, scales)))
 
 
-def make_optimizer(lr: float, steps: int, clip: float) -> optax.GradientTransformation:
+def make_optimizer(lr: float, steps: int, clip: float,
+                   mask: je.Gains | None = None) -> optax.GradientTransformation:
     """Adam with a cosine-decayed learning rate (to 5% at the end) and global-norm gradient
-    clipping. The learning rate is `step_size` (injected, so the guard can lower it)."""
-    return optax.chain(
+    clipping; with `mask`, the gains marked False are frozen (`optax.multi_transform`). The
+    learning rate is `step_size` (injected, so the guard can lower it)."""
+    inner = optax.chain(
         optax.clip_by_global_norm(clip),
         optax.scale_by_adam(),
         optax.scale_by_schedule(optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.05)),
         optax.inject_hyperparams(optax.scale)(step_size=-lr),
     )
+    if mask is None or all(mask):
+        return inner
+    labels = je.Gains(*("train" if m else "freeze" for m in mask))
+    return optax.multi_transform({"train": inner, "freeze": optax.set_to_zero()}, labels)
 
 
 def step_size(opt_state) -> float:
-    return -float(opt_state[-1].hyperparams["step_size"])
+    return -float(optax.tree_utils.tree_get(opt_state, "step_size"))
 
 
 def scale_step_size(opt_state, factor: float):
     """The same optimiser state with its learning rate multiplied by `factor`."""
-    inj = opt_state[-1]
-    hp = dict(inj.hyperparams)
-    hp["step_size"] = hp["step_size"] * factor
-    return (*opt_state[:-1], inj._replace(hyperparams=hp))
+    lr = optax.tree_utils.tree_get(opt_state, "step_size")
+    return optax.tree_utils.tree_set(opt_state, step_size=lr * factor)
 
 
 class GuardState(NamedTuple):
-    """The last accepted point: its theta, optimiser state, loss and (masked) gradient."""
+    """The last accepted point: its theta (`Gains`), optimiser state, loss and gradient."""
     theta: Any
     opt_state: Any
     loss: Any
     grad: Any
 
 
-def guarded_step(opt, state: GuardState, value_and_grad, mask, lr_cut: float = 0.5):
-    """Propose theta' from the last accepted point; accept it when its loss and gradient are
-    finite and no rollout diverged, else keep the point and cut the learning rate.
+def all_finite(tree) -> bool:
+    return all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(tree))
 
-    `value_and_grad(theta) -> ((loss, diverged_any), grad)`. Returns (state, accepted).
+
+def guarded_step(opt, state: GuardState, value_and_grad, lr_cut: float = 0.5):
+    """Propose theta' from the last accepted point; accept it when its loss and gradient are
+    finite and no rollout failed, else keep the point and cut the learning rate.
+
+    `value_and_grad(theta) -> ((loss, failed_any), grad)`. Returns (state, accepted).
     """
     updates, new_opt = opt.update(state.grad, state.opt_state, state.theta)
     cand = optax.apply_updates(state.theta, updates)
-    (loss, diverged), grad = value_and_grad(cand)
-    ok = bool(jnp.isfinite(loss)) and bool(jnp.all(jnp.isfinite(grad))) and not bool(diverged)
+    (loss, failed), grad = value_and_grad(cand)
+    ok = bool(jnp.isfinite(loss)) and all_finite(grad) and not bool(failed)
     if ok:
-        return GuardState(cand, new_opt, loss, grad * mask), True
+        return GuardState(cand, new_opt, loss, grad), True
     return state._replace(opt_state=scale_step_size(state.opt_state, lr_cut)), False

@@ -7,9 +7,10 @@ import numpy as np
 import jaxemu as je
 from jaxemu.plots import plot_rollout
 
-from .batches import as_arrays, heldout_batch
+from jaxemu.gainsfile import decode_tree
+
+from .batches import heldout_batch
 from .evaluate import evaluate_cases, summarise
-from .gainsfile import decode_tree
 from .optim import from_theta
 
 __all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials"]
@@ -87,6 +88,5 @@ def stage1_gains(payload) -> je.Gains | None:
     c = payload["checkpoint"]
     if c.get("stage1_theta") is None:
         return None
-    import jax.numpy as jnp
-    theta = decode_tree(c["stage1_theta"], jnp.zeros(8))
+    theta = decode_tree(c["stage1_theta"], je.Gains(*[0.0] * 8))
     return from_theta(theta, np.asarray(c["scales"]))

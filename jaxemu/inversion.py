@@ -1,0 +1,109 @@
+"""Reference sticks: the helicopter's models inverted (paper Section 4, SPEC section 5).
+
+`reference_sticks` inverts the desired trajectory (SPEC); `field_reference_sticks` inverts
+the spacecraft's simulated motion along its closed-loop vector field (beyond SPEC,
+`reference="spacecraft"`). Both use the emulator's `model` constants.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .controller import LoopPoint, as_controller, closed_loop_field
+from .options import check_inversion
+from .params import Params
+
+__all__ = ["theta_reference", "reference_sticks", "field_reference_sticks",
+           "spacecraft_reference_sticks"]
+
+
+def _theta(dh, d2h, phi, model: Params, inversion: str):
+    """theta_ref from the altitude rate, acceleration and roll (SPEC section 5)."""
+    acc = d2h - model.z_w * dh
+    if inversion == "linear":
+        return model.theta_hover + acc / model.z_theta
+    gamma = model.m_h * (model.g_h + acc) / jnp.cos(phi)
+    return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
+
+
+def _coll(th, dth, d2th, model: Params):
+    """Eq. 7's actuator inverted: delta_collref = (theta'' + a1 theta' + a0 theta) / b0."""
+    return (d2th + model.act_a1 * dth + model.act_a0 * th) / model.act_b0
+
+
+def _roll(dphi, d2phi, model: Params):
+    """Eq. 9 inverted: delta_rollref = (phi'' + k13 phi') / k12."""
+    return (d2phi + model.k13 * dphi) / model.k12
+
+
+def theta_reference(traj, t, model: Params, inversion: str = "linear"):
+    """Collective pitch that flies the desired height (SPEC section 5), without derivatives.
+
+    linear (Eq. 8 inverted): theta_hover + (d2h_d - z_w dh_d) / z_theta
+    coupled: Gamma_ref = m_h (g_h + d2h_d - z_w dh_d) / cos(phi_d), Eq. 7 solved for theta0.
+    """
+    hd = traj.height(t)
+    return _theta(hd.dh, hd.d2h, traj.roll(t).phi, model, inversion)
+
+
+def reference_sticks(traj, t, model: Params, inversion: str = "linear"):
+    """delta_collref, delta_rollref along the desired trajectory (paper Section 4).
+
+    delta_collref = (theta_ref'' + act_a1 theta_ref' + act_a0 theta_ref) / act_b0 (Eq. 7
+    inverted), delta_rollref = (phi_d'' + k13 phi_d') / k12 (Eq. 9 inverted). The time
+    derivatives of theta_ref are exact (nested `jax.jvp` in t of polynomial / trig functions).
+    `traj` is a `Trajectory` or `HeldTrajectory`; `t` a scalar or an array of times.
+    """
+    check_inversion(inversion)
+    t = jnp.asarray(t, dtype=jnp.result_type(float))
+    one = jnp.ones_like(t)
+    theta = lambda s: theta_reference(traj, s, model, inversion)
+    dtheta = lambda s: jax.jvp(theta, (s,), (one,))[1]
+    th, dth = jax.jvp(theta, (t,), (one,))
+    _, d2th = jax.jvp(dtheta, (t,), (one,))
+    rd = traj.roll(t)
+    return _coll(th, dth, d2th, model), _roll(rd.dphi, rd.d2phi, model)
+
+
+def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linear"):
+    """Reference sticks along the spacecraft's simulated motion (beyond SPEC; off by default).
+
+    The same inversion as `reference_sticks`, but of the spacecraft's own motion instead of
+    the desired trajectory: the emulator runs beside the spacecraft simulation, so it knows
+    the spacecraft's state and its closed-loop vector field (`closed_loop_field`). `x_s` is
+    the point the field acts on: a `SpacecraftState`, or a `LoopPoint(x, controller state)`.
+    The time derivatives of h_s (up to the 4th, needed by theta_ref'') and of theta_ref are
+    exact Lie derivatives along the field, by nested `jax.jvp`; roll uses p_s and
+    dp_s/dt = L / ixx_s. This is what a feed-forward on the desired trajectory cannot see: the
+    spacecraft's own deviation from it (transients of Eq. 6, thrust limits, a landing
+    algorithm under test).
+    """
+    check_inversion(inversion)
+    t = jnp.asarray(t, dtype=jnp.result_type(float))
+    sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
+
+    def along(g):
+        """d/dt of g(z(t), t) along the closed loop."""
+        return lambda z, s: jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))[1]
+
+    dh = lambda z, s: sc(field(z, s)).h
+    d2h = along(dh)
+    theta = lambda z, s: _theta(dh(z, s), d2h(z, s), sc(z).phi, model, inversion)
+    dtheta = along(theta)
+    d2theta = along(dtheta)
+    fx = sc(field(x_s, t))
+    return (_coll(theta(x_s, t), dtheta(x_s, t), d2theta(x_s, t), model),
+            _roll(fx.phi, fx.p, model))
+
+
+def spacecraft_reference_sticks(x_s, t, params: Params, controller, model: Params,
+                                inversion: str = "linear", state=None, dt: float | None = None):
+    """`field_reference_sticks` for a controller (the contract of `jaxemu.controller`) at
+    `state` (default: its `init` at `x_s`) and the plants' `params`: with `dt`, the
+    controller's state moves at the rate of its own update (as in the rollout); without, it
+    is held."""
+    c = as_controller(controller)
+    state = c.init(x_s, params) if state is None else state
+    field = closed_loop_field(c, state, params, dt)
+    point = x_s if dt is None else LoopPoint(x_s, state)
+    return field_reference_sticks(point, t, field, model, inversion)

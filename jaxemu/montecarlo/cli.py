@@ -1,0 +1,102 @@
+"""Command line of the Monte-Carlo runner.
+
+    python -m jaxemu.montecarlo --n N [--seed S] [--mode M] [--gains FILE] [--chunk C]
+                                [--json OUT] [--plot PNG] [--preset paper|mars] [--float64]
+
+A gains file's mode and options (`simulate` keywords) are honoured. Bad arguments exit 2 and
+write nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import jax
+
+from ..emulator import Gains, default_gains
+from ..gainsfile import GainsFileError, load_gains_file, write_json_atomic
+from ..options import MODES
+from ..params import mars_params, paper_params
+from ..scenarios import ScenarioDist, mars_dist
+from .runner import METRICS, monte_carlo, worst
+
+__all__ = ["main", "parser"]
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m jaxemu.montecarlo",
+                                 description="Monte-Carlo of the emulation error.")
+    ap.add_argument("--n", type=int, required=True, help="number of scenarios")
+    ap.add_argument("--seed", type=int, default=0, help="PRNG seed")
+    ap.add_argument("--mode", choices=MODES, default=None,
+                    help="stick law (default: the gains file's, else feedback)")
+    ap.add_argument("--gains", help="gains file from python -m tuning.tune (its mode and "
+                                    "options are used); default: default_gains(mode)")
+    ap.add_argument("--chunk", type=int, help="scenarios per chunk (memory bound)")
+    ap.add_argument("--json", dest="json_out", help="write the summary here")
+    ap.add_argument("--plot", help="write histogram/CDF/error-vs-input PNG here")
+    ap.add_argument("--preset", choices=("paper", "mars"), default="paper",
+                    help="paper: Earth constants; mars: Mars gravity, bounded thrust, tf 25-40 s")
+    ap.add_argument("--float64", action="store_true", help="run in double precision")
+    return ap
+
+
+def _bar(done, n):
+    w = 30
+    print(f"\r[{'#' * int(w * done / n)}{'.' * (w - int(w * done / n))}] {done}/{n} "
+          f"scenarios", end="\n" if done == n else "", file=sys.stderr, flush=True)
+
+
+def main(argv=None) -> int:
+    a = parser().parse_args(argv)
+    if a.float64:
+        jax.config.update("jax_enable_x64", True)
+    try:
+        if a.n <= 0:
+            raise ValueError(f"--n must be a positive integer, got {a.n}")
+        if a.chunk is not None and a.chunk <= 0:
+            raise ValueError(f"--chunk must be a positive integer, got {a.chunk}")
+        opts = {}
+        if a.gains:
+            gf = load_gains_file(a.gains)
+            gains, mode, opts = gf["gains"], gf["mode"], dict(gf["options"])
+            if a.mode and a.mode != mode:
+                raise ValueError(f"--mode {a.mode} differs from the gains file's mode {mode}")
+        else:
+            mode = a.mode or "feedback"
+            gains = default_gains(mode)
+        params = mars_params() if a.preset == "mars" else paper_params()
+        dist = mars_dist() if a.preset == "mars" else ScenarioDist()
+    except (GainsFileError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+    res = monte_carlo(jax.random.PRNGKey(a.seed), a.n, gains, mode=mode, params=params,
+                      dist=dist, chunk=a.chunk, progress=_bar, **opts)
+    s, info = res.summary, res.info
+    print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
+          f"{info['steps']} steps each, {info['devices']} device(s): {info['seconds']:.2f} s "
+          f"(+{info['compile_seconds']:.1f} s compile), "
+          f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")
+    print(f"{'metric':>20} {'mean':>10} {'std':>10} {'p50':>10} {'p90':>10} {'p99':>10} "
+          f"{'max':>10}")
+    for k in METRICS:
+        if s[k] is None:
+            continue
+        print(f"{k:>20} " + " ".join(f"{s[k][q]:>10.4g}" for q in ("mean", "std", "p50", "p90",
+                                                                  "p99", "max")))
+    c = s["count"]
+    print(f"diverged {c['diverged']}; max|e_z| within 0.1 m: {c['within_0.1m']}, 1 m: "
+          f"{c['within_1m']}, 5 m: {c['within_5m']} of {c['n']}")
+    if a.json_out:
+        out = {"summary": s, "worst": worst(res), "info": info, "preset": a.preset,
+               "seed": a.seed, "gains": dict(zip(Gains._fields, map(float, gains))),
+               "options": opts, "dist": dist.to_dict()}
+        write_json_atomic(a.json_out, out)
+        print("wrote", a.json_out)
+    if a.plot:
+        from ..plots import plot_monte_carlo
+        plot_monte_carlo(res.metrics, res.inputs, a.plot,
+                         f"{a.n} landings, {a.preset} preset, mode {mode}: emulation error")
+        print("wrote", a.plot)
+    return 0

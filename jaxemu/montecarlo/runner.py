@@ -1,0 +1,182 @@
+"""Vectorised Monte-Carlo of the emulation error, in chunks (memory does not grow with n) and
+sharded over the local devices.
+
+Scenario i is drawn from `jax.random.fold_in(key, i)` alone (`jaxemu.scenarios`), so results
+do not depend on the chunk size or on the number of devices. Each scenario is one call of the
+rollout engine with the metrics-only observer: `params` is the nominal plant, each scenario
+perturbs its own copy and the emulator keeps the nominal `model`, so model error shows up as
+emulation error.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ..components import check_finite
+from ..controller import as_controller
+from ..disturbance import GustsAndNoise
+from ..emulator import Gains
+from ..engine import rollout
+from ..observers import SaveMetrics
+from ..options import OPTIONS, check_mode, check_options, check_positive_int
+from ..params import Params, paper_params, validate_params
+from ..scenarios import UNCERTAIN, ScenarioDist, perturbed_params, sample_scenarios
+from ..simulation import landing_loop
+from ..trajectory import landing_trajectory
+
+__all__ = ["METRICS", "MonteCarloResult", "monte_carlo", "summarise_metrics", "worst",
+           "run_scenarios"]
+
+METRICS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "rms_ey", "max_guidance",
+           "rms_guidance", "saturated_fraction", "min_thrust")
+
+
+def gusts_of(dist: ScenarioDist, dt: float) -> GustsAndNoise:
+    """The disturbance component of a scenario distribution."""
+    return GustsAndNoise(dist.gust_tau, dist.gust_w, dist.gust_v, dist.noise_h, dist.noise_phi,
+                         dt=dt)
+
+
+def _run_scenario(sc, gains, params, model, controller, dist, *, n, mode, options):
+    opts = {**OPTIONS, **dict(options)}
+    traj = landing_trajectory(sc.z0, sc.phi0, sc.tf)
+    plant = perturbed_params(params, sc.scale)
+    loop = landing_loop(traj, gains, plant, model=model, controller=controller,
+                        disturbance=gusts_of(dist, opts["dt"]), mode=mode, dh0=sc.dh0,
+                        dphi0=sc.dphi0, **opts)
+    e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics(dt=opts["dt"]))
+    return {k: getattr(e, k) for k in METRICS + ("diverged", "status", "first_failure")}
+
+
+def run_scenarios(key, index, gains, params, dist, controller=None, *, n, mode, options):
+    """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard)."""
+    sc = sample_scenarios(key, index, dist)
+    m = jax.vmap(lambda s: _run_scenario(s, gains, params, params, controller, dist, n=n,
+                                         mode=mode, options=options))(sc)
+    inp = {"z0": sc.z0, "phi0": sc.phi0, "tf": sc.tf, "dh0": sc.dh0, "dphi0": sc.dphi0,
+           **{u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)}}
+    return m, inp
+
+
+_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "mode", "options"))
+
+
+class MonteCarloResult(NamedTuple):
+    metrics: dict        # METRICS + "diverged", "status", "first_failure": (n,) NumPy arrays
+    inputs: dict         # z0, phi0, tf, dh0, dphi0 and each UNCERTAIN constant: (n,)
+    summary: dict
+    info: dict           # n, steps, devices, chunk, seconds, compile_seconds, throughput
+
+
+def summarise_metrics(metrics: dict) -> dict:
+    """{metric: {mean, std, p50, p90, p99, max}} over the runs that did not diverge, the counts
+    of diverged runs and of runs with max|e_z| within 0.1 / 1 / 5 m."""
+    ok = ~metrics["diverged"]
+    out = {}
+    for k in METRICS:
+        v = np.asarray(metrics[k], float)[ok]
+        out[k] = ({"mean": float(v.mean()), "std": float(v.std()),
+                   **{f"p{q}": float(np.percentile(v, q)) for q in (50, 90, 99)},
+                   "max": float(v.max())} if v.size else None)
+    mez = np.where(ok, metrics["max_ez"], np.inf)
+    out["count"] = {"n": int(len(ok)), "diverged": int((~ok).sum()),
+                    **{f"within_{w}m": int((mez <= w).sum()) for w in (0.1, 1, 5)}}
+    return out
+
+
+def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
+                params: Params | None = None, dist: ScenarioDist | None = None,
+                chunk: int | None = None, progress=None, first: int = 0, controller=None,
+                dt: float = OPTIONS["dt"], saturate: bool = OPTIONS["saturate"],
+                inversion: str = OPTIONS["inversion"],
+                reference: str = OPTIONS["reference"]) -> MonteCarloResult:
+    """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
+    summary.
+
+    `dt`, `saturate`, `inversion`, `reference` are `simulate`'s options (a gains file's
+    "options" pass straight through); `controller` replaces Eq. 6 as in `simulate`. `chunk`
+    scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
+    axis; `progress(done, n)` is called after each chunk. `first` lets several processes
+    (hosts) share one global stream: process i runs `first = i * n` and the union equals one
+    run of all the scenarios.
+    """
+    check_positive_int("n", n)
+    if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
+        raise ValueError(f"first must be a non-negative integer, got {first!r}")
+    chunk = check_positive_int("chunk", chunk, allow_none=True)
+    if not isinstance(gains, Gains):
+        raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
+    check_finite(gains, "gains")
+    check_mode(mode)
+    options = dict(dt=dt, saturate=saturate, inversion=inversion, reference=reference)
+    check_options(options)
+    controller = as_controller(controller)
+    params = paper_params() if params is None else validate_params(params)
+    dist = (ScenarioDist() if dist is None else dist).check()
+    steps = int(round(dist.tf[1] / dt))
+    devices = jax.local_devices()
+    nd = len(devices)
+    chunk = int(min(n, 8192) if chunk is None else chunk)
+    # a multiple of the device count, at least 2 a device: a batch of one compiles to scalar
+    # code whose results can differ from the vectorised code in the last bits
+    chunk = max(-(-chunk // nd), 2) * nd
+    sharding = NamedSharding(Mesh(np.array(devices), ("scenarios",)), PartitionSpec("scenarios"))
+    static = dict(n=steps, mode=mode, options=tuple(sorted(options.items())))
+
+    # The scenario axis of each chunk is a global array sharded over a Mesh of the local
+    # devices (NamedSharding). Each device runs the same single-device program on its own
+    # shard (dispatch is asynchronous, so the devices work in parallel) and the outputs are
+    # assembled back into sharded global arrays. A scenario's arithmetic then does not depend
+    # on the device count: compiling the whole chunk as one partitioned program (jit over
+    # sharded inputs, or shard_map) was seen to change float32 results in the last bits.
+    local = functools.partial(_run_chunk, **static)
+    t0 = time.perf_counter()
+    # compile once per device, outside the timed loop, through the same sharded path (a shard
+    # of a NamedSharding array and a plain device_put array are different jit cache keys)
+    warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
+    jax.block_until_ready([local(key, sh.data, gains, params, dist, controller)
+                           for sh in warm.addressable_shards])
+    t_compile = time.perf_counter() - t0
+    parts_m, parts_i = [], []
+    t0 = time.perf_counter()
+    for start in range(0, n, chunk):
+        idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
+                             sharding)
+        outs = [local(key, sh.data, gains, params, dist, controller)
+                for sh in idx.addressable_shards]
+        glue = lambda *leaves: jax.make_array_from_single_device_arrays(
+            (chunk,), sharding, list(leaves))
+        m, inp = jax.tree_util.tree_map(glue, *outs)
+        take = min(chunk, n - start)
+        parts_m.append({k: np.asarray(v)[:take] for k, v in m.items()})
+        parts_i.append({k: np.asarray(v)[:take] for k, v in inp.items()})
+        if progress is not None:
+            progress(start + take, n)
+    seconds = time.perf_counter() - t0
+    metrics = {k: np.concatenate([p[k] for p in parts_m]) for k in parts_m[0]}
+    inputs = {k: np.concatenate([p[k] for p in parts_i]) for k in parts_i[0]}
+    info = {"n": int(n), "first": int(first), "steps": steps, "devices": nd, "chunk": chunk,
+            "seconds": seconds, "compile_seconds": t_compile,
+            "trajectory_steps_per_second": n * steps / seconds, "mode": mode, **options}
+    return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
+
+
+def worst(result: MonteCarloResult, k: int = 10) -> list:
+    """Sampled inputs and metrics of the k scenarios with the largest max|e_z| (diverged
+    first)."""
+    m = result.metrics
+    order = np.argsort(-np.where(m["diverged"], np.inf, m["max_ez"]), kind="stable")[:k]
+    return [{"index": int(i), **{n: float(v[i]) for n, v in result.inputs.items()},
+             "max_ez": _num(m["max_ez"][i]), "diverged": bool(m["diverged"][i])} for i in order]
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None

@@ -1,0 +1,166 @@
+"""`simulate`: fly the closed loop along a landing trajectory (SPEC sections 2-7).
+
+A thin call of the rollout engine (`jaxemu.engine.rollout`): the arguments are checked
+eagerly (ValueError/TypeError naming the argument, before anything compiles), the loop is
+built from its components, and the observer decides what comes back: the full `Rollout` by
+default, `TrackingErrors` with `observer=SaveMetrics()` (= `streaming_errors`), or every k-th
+sample with `SaveEvery(k)`.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .components import check_finite, is_concrete
+from .controller import TrajectoryController, as_controller
+from .disturbance import NoDisturbance
+from .emulator import Gains
+from .engine import ClosedLoop, rollout
+from .helicopter import Helicopter
+from .metrics import TrackingErrors, tracking_errors
+from .observers import Rollout, SaveMetrics, check_observer
+from .options import (OPTIONS, check_bool, check_dt, check_inversion, check_mode,
+                      check_positive_int, check_reference)
+from .params import Params, validate_params
+from .spacecraft import Spacecraft, spacecraft_init
+from .sticklaw import StickLaw
+from .trajectory import HeldTrajectory, Trajectory
+
+__all__ = ["simulate", "streaming_errors", "tracking_errors", "n_steps_for", "landing_loop",
+           "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance"]
+
+#: The metrics-only result (the name of `streaming_errors`' result before the engine).
+StreamedErrors = TrackingErrors
+
+
+def n_steps_for(tf, dt: float) -> int:
+    """n = round(tf / dt) for a concrete tf (the largest, for a batch)."""
+    return int(np.round(np.max(np.asarray(tf, dtype=float)) / dt))
+
+
+def landing_loop(traj: Trajectory, gains: Gains, params: Params, *, model: Params | None = None,
+                 controller=None, disturbance=None, dt: float = OPTIONS["dt"],
+                 mode: str = "paper", saturate: bool = OPTIONS["saturate"],
+                 inversion: str = OPTIONS["inversion"], reference: str = OPTIONS["reference"],
+                 dh0=0.0, dphi0=0.0) -> ClosedLoop:
+    """The `ClosedLoop` of one landing along `traj` (traceable; no checks): Eq. 6 on the
+    trajectory held after its own round(tf/dt) steps unless `controller` replaces it, the
+    stick law `mode`, both plants from rest (the helicopter offset by dh0 [m], dphi0 [rad])."""
+    desired = HeldTrajectory.for_steps(traj, dt)
+    model = params if model is None else model
+    ctrl = TrajectoryController(desired) if controller is None else controller
+    law = StickLaw(gains, model, desired if reference == "desired" else None, mode=mode,
+                   inversion=inversion, reference=reference, saturate=saturate, dt=dt)
+    return ClosedLoop(ctrl, law, spacecraft_init(traj, params), jnp.round(traj.tf / dt),
+                      desired=desired, disturbance=NoDisturbance() if disturbance is None
+                      else disturbance, dh0=dh0, dphi0=dphi0, spacecraft=Spacecraft(dt),
+                      helicopter=Helicopter(dt), dt=dt)
+
+
+def _simulate_one(traj, gains, params, model, controller, disturbance, key, *, dt, n, mode,
+                  saturate, inversion, reference, observer, checkpoint):
+    loop = landing_loop(traj, gains, params, model=model, controller=controller,
+                        disturbance=disturbance, dt=dt, mode=mode, saturate=saturate,
+                        inversion=inversion, reference=reference)
+    return rollout(loop, params, n, key=key, observer=observer, checkpoint=checkpoint)
+
+
+_STATIC = ("dt", "n", "mode", "saturate", "inversion", "reference", "observer", "checkpoint")
+_simulate_jit = jax.jit(_simulate_one, static_argnames=_STATIC)
+
+
+def check_disturbance(disturbance, key):
+    """The disturbance component (default: none) and its key, checked eagerly."""
+    if disturbance is None:
+        return NoDisturbance(), key
+    if not (callable(getattr(disturbance, "init", None))
+            and callable(getattr(disturbance, "step", None))):
+        raise TypeError(f"disturbance must be a component with init/step (NoDisturbance, "
+                        f"GustsAndNoise), got {type(disturbance).__name__}")
+    check_finite(disturbance, "disturbance")
+    if getattr(disturbance, "needs_key", True) and key is None:
+        raise ValueError(f"{type(disturbance).__name__} draws random numbers: pass key=")
+    return disturbance, key
+
+
+def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTIONS["dt"],
+             mode: str = "paper", saturate: bool = OPTIONS["saturate"],
+             inversion: str = OPTIONS["inversion"], controller=None,
+             model: Params | None = None, n_steps: int | None = None,
+             checkpoint: int | None = None, reference: str = OPTIONS["reference"],
+             disturbance=None, key=None, observer=None):
+    """Fly the closed loop along `traj` (SPEC sections 2-7) and return the `Rollout`.
+
+    Args:
+      traj: desired trajectory (`landing_trajectory`); a batched one is run under `vmap` and
+        gives a batched result.
+      gains: emulator `Gains` (`default_gains(mode)`); concrete non-finite gains raise.
+      params: the plants' `Params`.
+      dt: step [s]; the run has n = round(tf/dt) steps (SPEC section 6).
+      mode: stick law, "paper" | "literal" | "feedback" (SPEC section 5).
+      saturate: clip the sticks to their limits.
+      inversion: reference-stick inversion, "linear" (the paper's) | "coupled".
+      controller: replaces Eq. 6 (a landing algorithm under test): a function
+        `(t, x_s, params) -> (F1, F2)` or a pytree object with `init`/`step` and its own state
+        (`jaxemu.controller`); its thrusts are clipped to [f_min, f_max] like Eq. 6's.
+      model: the emulator's own constants (default: `params`).
+      n_steps: number of steps; needed when `traj.tf` is traced (under jit / vmap). In a
+        batch of different tf, samples past a trajectory's own round(tf/dt) steps are marked
+        not `valid` (its desired trajectory is held at its end there).
+      checkpoint: if set, rematerialise the scan in segments of this many steps
+        (`jax.checkpoint`): memory of a gradient grows with n/checkpoint, not n.
+      reference: what the reference sticks invert: "desired" (SPEC section 5) or "spacecraft"
+        (beyond SPEC, off by default: the spacecraft's simulated state, exact derivatives by
+        `jax.jvp` along the closed loop, the controller's state held over the step).
+      disturbance, key: beyond SPEC, e.g. `GustsAndNoise(...)` with a PRNG `key` (a batch
+        uses `fold_in(key, i)` for trajectory i of the flattened batch).
+      observer: `SaveRollout()` (default), `SaveMetrics()` (`TrackingErrors` only, memory
+        independent of the horizon) or `SaveEvery(k)`.
+    Returns the observer's result; `status` and `first_failure` report a failed rollout.
+    """
+    check_mode(mode), check_inversion(inversion), check_reference(reference)
+    dt = check_dt(dt)
+    check_bool("saturate", saturate)
+    controller = as_controller(controller)
+    check_positive_int("n_steps", n_steps, allow_none=True)
+    check_positive_int("checkpoint", checkpoint, allow_none=True)
+    if not isinstance(traj, Trajectory):
+        raise TypeError(f"traj must be a jaxemu.Trajectory, got {type(traj).__name__}")
+    if not isinstance(gains, Gains):
+        raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
+    check_finite(gains, "gains")
+    validate_params(params, "params")
+    model = params if model is None else validate_params(model, "model")
+    disturbance, key = check_disturbance(disturbance, key)
+    observer = check_observer(observer, dt)
+    if n_steps is None:
+        if not is_concrete(traj.tf):
+            raise ValueError("n_steps must be given when traj.tf is traced (inside jit/vmap): "
+                             "pass n_steps=round(tf/dt)")
+        n_steps = n_steps_for(traj.tf, dt)
+        if n_steps < 1:
+            raise ValueError(f"traj.tf must be at least dt/2 = {dt / 2} s, got {traj.tf!r}")
+    kw = dict(dt=dt, n=int(n_steps), mode=mode, saturate=bool(saturate), inversion=inversion,
+              reference=reference, observer=observer, checkpoint=checkpoint)
+    run = lambda tr, k: _simulate_jit(tr, gains, params, model, controller, disturbance, k, **kw)
+    shape = traj.shape
+    if shape == ():
+        return run(traj, key)
+    flat = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, shape).reshape(-1), traj)
+    count = int(np.prod(shape))
+    keys = None if key is None else jax.vmap(lambda i: jax.random.fold_in(key, i))(
+        jnp.arange(count))
+    out = jax.vmap(run)(flat, keys)
+    return jax.tree_util.tree_map(lambda a: a.reshape(shape + a.shape[1:]), out)
+
+
+def streaming_errors(traj: Trajectory, gains: Gains, params: Params, **kw) -> TrackingErrors:
+    """`simulate(..., observer=SaveMetrics())`: `tracking_errors` without keeping the
+    trajectory; same arguments as `simulate`, differentiable, vmap-able; with `checkpoint` the
+    memory of a gradient is one carry per segment plus one segment's residuals."""
+    if kw.get("observer") is not None:
+        raise TypeError("streaming_errors takes no observer (it is SaveMetrics())")
+    return simulate(traj, gains, params, observer=SaveMetrics(), **kw)

@@ -1,0 +1,126 @@
+"""The rollout engine: one scan over the composed step, pluggable observers and
+disturbances, components as pytrees with static structure, and the flat API."""
+import importlib
+import inspect
+import pkgutil
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxemu as je
+
+
+def test_save_every_is_the_full_rollout_subsampled(x64, params):
+    tr = je.landing_trajectory(-60.0, 0.3, 3.0)
+    g = je.default_gains("feedback")
+    full = je.simulate(tr, g, params, mode="feedback")
+    for k in (1, 7, 10):
+        sub = je.simulate(tr, g, params, mode="feedback", observer=je.SaveEvery(k))
+        n_states = -(-300 // k) + (1 if 300 % k == 0 else 0)
+        assert sub.z_h.shape == (n_states,)
+        np.testing.assert_array_equal(sub.t, full.t[::k][:n_states])
+        np.testing.assert_allclose(sub.z_h, full.z_h[::k][:n_states], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sub.delta_coll, full.delta_coll[::k], rtol=0, atol=1e-14)
+        assert int(sub.status) == 0
+
+
+def test_metrics_observer_memory_does_not_grow_with_the_horizon(params):
+    """SaveMetrics keeps no per-step output: the compiled program's output and temporary
+    buffers are the same size for 100 and 10000 steps."""
+    g = je.default_gains("feedback")
+
+    def size(n):
+        f = jax.jit(lambda z0: je.simulate(je.landing_trajectory(z0, 0.1, n * 0.01), g, params,
+                                           mode="feedback", n_steps=n, observer=je.SaveMetrics()))
+        m = f.lower(-50.0).compile().memory_analysis()
+        return m.output_size_in_bytes + m.temp_size_in_bytes
+
+    assert size(10000) == size(100)
+
+
+def test_a_hand_built_loop_runs_through_rollout(x64, params):
+    """ClosedLoop from its components, run by `rollout`, equals simulate."""
+    tr = je.landing_trajectory(-40.0, 0.2, 2.0)
+    g = je.default_gains("feedback")
+    desired = je.HeldTrajectory.for_steps(tr, 0.01)
+    loop = je.ClosedLoop(je.TrajectoryController(desired),
+                         je.StickLaw(g, params, desired, mode="feedback"),
+                         je.spacecraft_init(tr, params), jnp.round(tr.tf / 0.01), desired=desired)
+    a = je.rollout(loop, params, 200)
+    b = je.simulate(tr, g, params, mode="feedback")
+    np.testing.assert_allclose(a.z_h, b.z_h, rtol=0, atol=1e-12)
+    e = je.rollout(loop, params, 200, observer=je.SaveMetrics())
+    assert float(e.max_ez) == pytest.approx(float(je.tracking_errors(b).max_ez), rel=1e-12)
+
+
+def test_gusts_and_noise_are_driven_by_the_key_alone(params):
+    tr = je.landing_trajectory(-40.0, 0.2, 2.0)
+    g = je.default_gains("feedback")
+    d = je.GustsAndNoise(std_w=1.0, std_v=1.0, noise_h=0.01)
+    run = lambda k: je.streaming_errors(tr, g, params, mode="feedback", disturbance=d, key=k)
+    a, b, c = run(jax.random.PRNGKey(0)), run(jax.random.PRNGKey(0)), run(jax.random.PRNGKey(1))
+    assert float(a.max_ez) == float(b.max_ez) != float(c.max_ez)
+    calm = je.streaming_errors(tr, g, params, mode="feedback")
+    assert float(a.max_ez) > float(calm.max_ez)
+    with pytest.raises(ValueError, match="pass key="):
+        je.simulate(tr, g, params, disturbance=d)
+
+
+def test_gust_statistics_are_stationary(x64):
+    """The Gauss-Markov gust starts and stays at its stationary standard deviation, with
+    correlation exp(-dt/tau) between steps (10^4 independent keys)."""
+    d = je.GustsAndNoise(tau=2.0, std_w=0.3, std_v=0.1)
+    keys = jax.random.split(jax.random.PRNGKey(3), 10000)
+
+    def series(key):
+        s0 = d.init(key, None)
+        _, w = jax.lax.scan(lambda s, k: (lambda o: (o[0], o[1].wind.w))(d.step(s, k, None)),
+                            s0, jnp.arange(50))
+        return w
+    w = np.asarray(jax.vmap(series)(keys))
+    assert np.std(w[:, 0]) == pytest.approx(0.3, rel=0.03)
+    assert np.std(w[:, -1]) == pytest.approx(0.3, rel=0.03)
+    rho = np.corrcoef(w[:, 10], w[:, 11])[0, 1]
+    assert rho == pytest.approx(np.exp(-0.01 / 2.0), abs=0.002)
+
+
+def test_option_defaults_have_one_home():
+    sig = inspect.signature(je.simulate)
+    for k, v in je.OPTIONS.items():
+        assert sig.parameters[k].default == v, k
+    sig = inspect.signature(je.monte_carlo)
+    for k, v in je.OPTIONS.items():
+        assert sig.parameters[k].default == v, k
+
+
+def test_no_function_shadows_a_submodule():
+    for info in pkgutil.iter_modules(je.__path__):
+        mod = importlib.import_module(f"jaxemu.{info.name}")
+        if hasattr(je, info.name):
+            assert getattr(je, info.name) is mod, info.name
+    import jaxemu.simulation
+    assert isinstance(jaxemu.simulation, types.ModuleType)
+
+
+@pytest.mark.parametrize("kw, exc, match", [
+    (dict(observer="all"), TypeError, "observer must be"),
+    (dict(observer=je.SaveEvery(0)), ValueError, "SaveEvery.every"),
+    (dict(disturbance=3), TypeError, "disturbance must be"),
+    (dict(disturbance=je.GustsAndNoise(std_w=float("nan")), key=jax.random.PRNGKey(0)),
+     ValueError, "disturbance.std_w must be finite"),
+    (dict(dt=True), ValueError, "dt must be a positive"),
+])
+def test_bad_engine_arguments(params, kw, exc, match):
+    with pytest.raises(exc, match=match):
+        je.simulate(je.paper_trial(1), je.default_gains(), params, **kw)
+
+
+def test_stick_law_component_checks_itself(params):
+    law = je.StickLaw(je.default_gains(), params, None, mode="paper")
+    with pytest.raises(ValueError, match='reference="desired" needs'):
+        law.check()
+    with pytest.raises(ValueError, match="mode must be one of"):
+        je.StickLaw(je.default_gains(), params, None, mode="x", reference="spacecraft").check()

@@ -1,0 +1,87 @@
+"""`TuneConfig`: everything that determines a tuning run (stored in the gains file as
+"config", compared on --resume)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jaxemu as je
+from jaxemu.options import check_mode, check_options, options_diff
+
+from .batches import default_ranges
+from .loss import LossConfig
+
+__all__ = ["TuneConfig", "PROTOCOLS"]
+
+PROTOCOLS = ("joint", "paper")
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    """mode: stick law; protocol: "joint" (all eight gains on the batch) or "paper" (the six
+    PID gains on trial 1 alone for the first half of the steps, then D and D1 on the batch);
+    steps: optimiser steps; lr: Adam learning rate on the scaled gains; clip: global-norm
+    gradient clip; batch: training trajectories; grid: a grid batch instead of random draws;
+    ranges: `jaxemu.Ranges` of z0/phi0/tf (default per mode); loss: LossConfig; options:
+    simulate keywords (only those that differ from their defaults are recorded); seed: PRNG
+    seed of the batch; checkpoint_every: steps between checkpoints. robust: None, or "mean" /
+    "cvar": draw a fresh batch each step (key fold_in(seed, step)) with the plant constants
+    perturbed as in `jaxemu.ScenarioDist` (nominal emulator model) and minimise the mean or
+    the CVaR at level `alpha` of the per-trajectory losses.
+    """
+    mode: str = "paper"
+    protocol: str = "joint"
+    steps: int = 300
+    lr: float = 0.1
+    clip: float = 1.0
+    batch: int = 64
+    grid: bool = False
+    ranges: je.Ranges | None = None
+    loss: LossConfig = LossConfig()
+    options: dict = dataclasses.field(default_factory=dict)
+    seed: int = 0
+    checkpoint_every: int = 25
+    robust: str | None = None
+    alpha: float = 0.9
+
+    def __post_init__(self):
+        if self.robust not in (None, "mean", "cvar"):
+            raise ValueError(f"robust must be 'mean' or 'cvar', got {self.robust!r}")
+        if not (isinstance(self.alpha, (int, float)) and 0 <= self.alpha < 1):
+            raise ValueError(f"alpha must be in [0, 1), got {self.alpha!r}")
+        if self.robust == "cvar" and self.loss.cvar_alpha != self.alpha:
+            object.__setattr__(self, "loss", dataclasses.replace(self.loss, cvar_alpha=self.alpha))
+        check_mode(self.mode)
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        for name in ("steps", "batch", "checkpoint_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if self.protocol == "paper" and self.steps < 2:
+            raise ValueError("protocol 'paper' needs steps >= 2 (two stages)")
+        if self.protocol == "paper" and self.robust:
+            raise ValueError("--robust works with protocol 'joint' only")
+        for name in ("lr", "clip"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if self.ranges is None:
+            object.__setattr__(self, "ranges", default_ranges(self.mode))
+        object.__setattr__(self, "options", options_diff(check_options(dict(self.options))))
+
+    @property
+    def dt(self) -> float:
+        return self.options.get("dt", je.OPTIONS["dt"])
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["ranges"] = self.ranges.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TuneConfig":
+        d = dict(d)
+        d["ranges"] = je.Ranges.from_dict(d["ranges"])
+        d["loss"] = LossConfig(**d["loss"])
+        return cls(**d)

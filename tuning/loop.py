@@ -1,0 +1,271 @@
+"""The tuning loop: Adam (optax, on the `Gains` pytree) on `jax.value_and_grad` of the loss
+through the whole closed loop, a guard that rejects failed steps, checkpoints in the gains
+file and bit-exact resume.
+"""
+from __future__ import annotations
+
+import functools
+import signal
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxemu as je
+from jaxemu.gainsfile import (GainsFileError, decode_tree, encode_tree, gains_payload,
+                              read_gains_file, versions, write_json_atomic)
+
+from .batches import grid_batch, random_batch
+from .config import TuneConfig
+from .loss import batch_loss
+from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvature_scales,
+                    from_theta, guarded_step, hessian_diagonal, make_optimizer, step_size,
+                    to_theta)
+
+__all__ = ["tune", "training_batch", "robust_batch"]
+
+
+def training_batch(cfg: TuneConfig) -> je.Trajectory:
+    if cfg.grid:
+        k = max(2, round(cfg.batch ** (1 / 3)))
+        return grid_batch(cfg.ranges, (k, k, k))
+    return random_batch(jax.random.PRNGKey(cfg.seed), cfg.batch, cfg.ranges)
+
+
+def _stages(cfg: TuneConfig, train):
+    """[(first step, last step + 1, mask, batch)] of the protocol."""
+    if cfg.protocol == "joint":
+        return [(0, cfg.steps, ALL_MASK, train)]
+    trial1 = je.landing_trajectory(np.array([je.TRIAL_1[0]]), np.array([je.TRIAL_1[1]]),
+                                   np.array([je.TRIAL_1[2]]))
+    half = cfg.steps // 2
+    return [(0, half, PID_MASK, trial1), (half, cfg.steps, D_MASK, train)]
+
+
+_STATIC = ("mode", "n_steps", "options", "loss", "batched")
+
+
+def _loss(gains, batch, params, controller, *, mode, n_steps, options, loss, batched=False):
+    """`params` is a (plant, model) pair when `batched` (one plant per trajectory)."""
+    plant, model = params if batched else (params, None)
+    value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
+                            options=dict(options), model=model, params_batched=batched,
+                            controller=controller)
+    return value, jnp.any(aux.diverged)
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _value_and_grad(theta, scales, batch, params, controller, **static):
+    f = lambda th: _loss(from_theta(th, scales), batch, params, controller, **static)
+    return jax.value_and_grad(f, has_aux=True)(theta)
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _hessian_diagonal(v0, batch, params, controller, **static):
+    f = lambda v: _loss(je.Gains(*(v[i] for i in range(8))), batch, params, controller,
+                        **static)[0]
+    return hessian_diagonal(f, v0)
+
+
+def _static(cfg: TuneConfig, batch, batched: bool = False) -> dict:
+    """The compile-time part of the loss: module-level jits are reused across runs."""
+    tf_max = cfg.ranges.tf[1] if batched else batch.tf
+    return dict(mode=cfg.mode, n_steps=je.n_steps_for(tf_max, cfg.dt),
+                options=tuple(sorted(cfg.options.items())), loss=cfg.loss, batched=batched)
+
+
+def _objective(cfg: TuneConfig, batch, scales, params, controller):
+    """theta -> ((loss, any failed), grad), jitted."""
+    sc = jnp.asarray(scales, dtype=jnp.result_type(float))
+    st = _static(cfg, batch)
+    return lambda theta: _value_and_grad(theta, sc, batch, params, controller, **st)
+
+
+def robust_batch(cfg: TuneConfig, step: int, params):
+    """The fresh uncertain batch of `step`: trajectories from cfg.ranges and perturbed plant
+    constants (`jaxemu.ScenarioDist`'s default spreads), from fold_in(seed, step)."""
+    from jaxemu.scenarios import ScenarioDist, perturbed_params, sample_scenarios
+    r = cfg.ranges
+    dist = ScenarioDist(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax)
+    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
+    sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
+    traj = je.landing_trajectory(sc.z0, sc.phi0, sc.tf)
+    plants = jax.vmap(lambda s: perturbed_params(params, s))(sc.scale)
+    return traj, (plants, params)
+
+
+def _robust_objective(cfg: TuneConfig, scales, params, controller):
+    """(theta, step) -> ((loss, any failed), grad) on the fresh batch of that step."""
+    sc = jnp.asarray(scales, dtype=jnp.result_type(float))
+    traj0, _ = robust_batch(cfg, 0, params)
+    st = _static(cfg, traj0, batched=True)
+
+    def vg(theta, step):
+        traj, pm = robust_batch(cfg, step, params)
+        return _value_and_grad(theta, sc, traj, pm, controller, **st)
+    return vg
+
+
+class _Progress:
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.t0, self.k0 = total, enabled, time.time(), None
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, k: int, loss: float, best: float, rejected: int):
+        if not self.enabled:
+            return
+        if self.k0 is None:
+            self.k0, self.t0 = k, time.time()
+            return
+        rate = (k - self.k0) / max(time.time() - self.t0, 1e-9)
+        eta = (self.total - k) / rate if rate > 0 else float("inf")
+        w = 24
+        fill = int(w * k / self.total)
+        line = (f"[{'#' * fill}{'.' * (w - fill)}] step {k}/{self.total}  loss {loss:.4g}  "
+                f"best {best:.4g}  rejected {rejected}  {rate:.1f} steps/s  ETA {eta:.0f}s")
+        if self.tty:
+            print("\r" + line, end="\n" if k == self.total else "", file=sys.stderr, flush=True)
+        elif k == self.total or k % max(1, self.total // 10) == 0:
+            print(line, file=sys.stderr, flush=True)
+
+
+class _Stop:
+    """SIGTERM turns into KeyboardInterrupt, so both leave a valid checkpoint."""
+    def __enter__(self):
+        self.old = signal.getsignal(signal.SIGTERM)
+
+        def handler(signum, frame):
+            raise KeyboardInterrupt("SIGTERM")
+        try:
+            signal.signal(signal.SIGTERM, handler)
+        except ValueError:      # not the main thread
+            self.old = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGTERM, self.old)
+        return False
+
+
+def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, best_loss,
+             best_theta, stage1_theta, done):
+    ckpt = {"step": step, "stage": stage, "done": done, "theta": encode_tree(state.theta),
+            "opt_state": encode_tree(state.opt_state), "loss": float(state.loss),
+            "grad": encode_tree(state.grad), "best_loss": best_loss,
+            "best_theta": encode_tree(best_theta), "scales": [float(s) for s in scales],
+            "stage1_theta": None if stage1_theta is None else encode_tree(stage1_theta)}
+    return gains_payload(cfg.mode, from_theta(best_theta, scales), cfg.options,
+                         protocol=cfg.protocol, loss_history=history, config=cfg.to_dict(),
+                         seed=cfg.seed, versions=versions(), rejected_steps=rejected,
+                         x64=bool(jax.config.jax_enable_x64), checkpoint=ckpt)
+
+
+def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = True,
+         stop_after: int | None = None, wrap_value_and_grad=None, params=None,
+         controller=None) -> dict:
+    """Run (or resume) the tuning described by `cfg`, writing the gains file `out`.
+
+    stop_after: stop after this many steps of this call (leaving a checkpoint), as an
+    interruption would. wrap_value_and_grad: a function wrapping the jitted value-and-grad (for
+    tests that plant a failure). params: the plants' (and the emulator's) constants (default
+    `paper_params()`). controller: replaces Eq. 6 in every training rollout (any controller of
+    `jaxemu.controller`; not stored in the file: pass it again on resume). Returns the final
+    payload. Ctrl-C or SIGTERM during the steps writes a checkpoint and raises
+    KeyboardInterrupt; before the first step nothing is written.
+    """
+    with _Stop():
+        return _tune(cfg, out, resume=resume, progress=progress, stop_after=stop_after,
+                     wrap_value_and_grad=wrap_value_and_grad, params=params,
+                     controller=je.as_controller(controller))
+
+
+def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params, controller):
+    params = je.paper_params() if params is None else je.validate_params(params)
+    start = je.default_gains(cfg.mode)
+    train = training_batch(cfg)
+    stages = _stages(cfg, train)
+    opts = [make_optimizer(cfg.lr, cfg.steps, cfg.clip, mask) for _, _, mask, _ in stages]
+    prev = read_gains_file(out) if resume else None
+    if prev is not None:
+        if prev["schema_version"] < 2 or "checkpoint" not in prev:
+            raise GainsFileError(f"--resume: {out} (schema_version {prev['schema_version']}) "
+                                 f"holds no checkpoint this tuner can resume; start a new run")
+        scales = np.asarray(prev["checkpoint"]["scales"], float)
+    else:
+        st = _static(cfg, train)
+        scales = curvature_scales(
+            None, start, cfg.mode,
+            diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, **st))
+    if cfg.robust:
+        rvg = _robust_objective(cfg, scales, params, controller)
+        current = {"step": 0}
+        vgs = [lambda th: rvg(th, current["step"])]
+    else:
+        vgs = [_objective(cfg, b, scales, params, controller) for *_, b in stages]
+    if wrap_value_and_grad is not None:
+        vgs = [wrap_value_and_grad(v) for v in vgs]
+
+    def enter_stage(s, theta):
+        (loss, div), grad = vgs[s](theta)
+        if not (bool(jnp.isfinite(loss)) and all_finite(grad)) or bool(div):
+            raise ValueError(f"the starting gains of stage {s} give a non-finite loss or a "
+                             f"diverged rollout (mode {cfg.mode!r})")
+        return GuardState(theta, opts[s].init(theta), loss, grad)
+
+    theta0 = to_theta(start, scales)
+    if prev is not None:
+        if TuneConfig.from_dict(prev["config"]) != cfg:
+            raise ValueError(f"--resume: {out} was written by a different configuration")
+        c = prev["checkpoint"]
+        step, stage, rejected = c["step"], c["stage"], prev["rejected_steps"]
+        zero = jnp.asarray(0.0, jnp.result_type(float))
+        state = GuardState(decode_tree(c["theta"], theta0),
+                           decode_tree(c["opt_state"], opts[stage].init(theta0)),
+                           jnp.asarray(c["loss"], zero.dtype), decode_tree(c["grad"], theta0))
+        history, best_loss = list(prev["loss_history"]), c["best_loss"]
+        best_theta = decode_tree(c["best_theta"], theta0)
+        stage1 = None if c["stage1_theta"] is None else decode_tree(c["stage1_theta"], theta0)
+    else:
+        state, step, stage, rejected, history = enter_stage(0, theta0), 0, 0, 0, []
+        best_loss, best_theta, stage1 = float(state.loss), theta0, None
+
+    def snapshot(done):
+        return _payload(cfg, scales, state, step=step, stage=stage, rejected=rejected,
+                        history=history, best_loss=best_loss, best_theta=best_theta,
+                        stage1_theta=stage1, done=done)
+
+    bar = _Progress(cfg.steps, progress)
+    bar(step, float(state.loss), best_loss, rejected)
+    todo = cfg.steps if stop_after is None else min(cfg.steps, step + stop_after)
+    try:
+        while step < todo:
+            if step >= stages[stage][1]:        # next stage of protocol "paper"
+                stage1 = state.theta
+                stage += 1
+                state = enter_stage(stage, state.theta)
+                best_loss, best_theta = float(state.loss), state.theta
+            if cfg.robust:
+                current["step"] = step + 1     # the batch the proposal is judged on
+            state, accepted = guarded_step(opts[stage], state, vgs[stage])
+            rejected += not accepted
+            step += 1
+            history.append(float(state.loss))
+            if float(state.loss) < best_loss:
+                best_loss, best_theta = float(state.loss), state.theta
+            bar(step, float(state.loss), best_loss, rejected)
+            if step % cfg.checkpoint_every == 0 and step < cfg.steps:
+                write_json_atomic(out, snapshot(False))
+    except KeyboardInterrupt:
+        write_json_atomic(out, snapshot(False))
+        print(f"\ninterrupted at step {step}: checkpoint written to {out} (resume with "
+              f"--resume)", file=sys.stderr)
+        raise
+    payload = snapshot(step >= cfg.steps)
+    write_json_atomic(out, payload)
+    if progress:
+        print(f"{step}/{cfg.steps} steps, {rejected} rejected by the guard, final learning rate "
+              f"{step_size(state.opt_state):.3g}", file=sys.stderr)
+    return payload
