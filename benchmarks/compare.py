@@ -52,8 +52,10 @@ def best(f):
     return B * n / out
 
 d = je.ScenarioDist(z0=zr, phi0=(-0.6, 0.6), tf=(tf, tf), gust_w=0.0, gust_v=0.0)
-# monte_carlo times its own chunk loop, after its compile/warm-up call
-mc = max(je.monte_carlo(jax.random.PRNGKey(0), B, g, mode="paper", dist=d).info[
+# monte_carlo times its own chunk loop (after its compile/warm-up call), chunks of B
+# scenarios, at least 8 chunks or 2^15 scenarios so that a call takes long enough to time
+n_mc = max(B, min(8 * B, 2**15))
+mc = max(je.monte_carlo(jax.random.PRNGKey(0), n_mc, g, mode="paper", dist=d, chunk=B).info[
     "trajectory_steps_per_second"] for _ in range(reps))
 print(json.dumps({"simulate": best(lambda: run(z0, phi0)), "monte_carlo": mc}))
 """

@@ -73,6 +73,18 @@ class ClosedLoop:
         return LoopState(x_s, x_h, self.stick_law.init(x_s, x_h, params),
                          self.controller.init(x_s, params), dist)
 
+    def times(self, k):
+        """t_k = k dt [s] (SPEC section 6)."""
+        return jnp.asarray(k).astype(jnp.result_type(float)) * self.dt
+
+    def valid_state(self, k):
+        """State sample k belongs to the landing: k <= round(tf/dt)."""
+        return k <= self.n_own
+
+    def valid_input(self, k):
+        """Input step k acts over [t_k, t_k+1] inside the landing: k + 1 <= round(tf/dt)."""
+        return k + 1 <= self.n_own
+
     def desired_at(self, t, x_s):
         """(h_d, phi_d) at t; the spacecraft's own (h, phi) when there is no desired one."""
         if self.desired is None:
@@ -81,7 +93,7 @@ class ClosedLoop:
 
     def step(self, state: LoopState, k, params: Params):
         """(state at t_k, k) -> (state at t_k+1, StepRecord of step k)."""
-        t = jnp.asarray(k).astype(jnp.result_type(float)) * self.dt
+        t = self.times(k)
         x_s, x_h = state.spacecraft, state.helicopter
         c_state, thrust = self.controller.step(state.controller, t, x_s, params)
         f1, f2 = clip_thrust(*thrust, params)
@@ -98,14 +110,15 @@ class ClosedLoop:
         x_s1, _ = self.spacecraft.step(x_s, (f1, f2), params)
         x_h1, _ = self.helicopter.step(x_h, u_h, params)
         h_d, phi_d = self.desired_at(t, x_s)
-        rec = StepRecord(k, t, x_s, x_h, f1, f2, out, h_d, phi_d, k <= self.n_own,
-                         k + 1 <= self.n_own)
+        rec = StepRecord(k, t, x_s, x_h, f1, f2, out, h_d, phi_d, self.valid_state(k),
+                         self.valid_input(k))
         return LoopState(x_s1, x_h1, e_state, c_state, d_state), rec
 
     def final(self, state: LoopState, n: int) -> FinalSample:
-        t = jnp.asarray(n, jnp.result_type(float)) * self.dt
+        t = self.times(n)
         h_d, phi_d = self.desired_at(t, state.spacecraft)
-        return FinalSample(t, state.spacecraft, state.helicopter, h_d, phi_d, n <= self.n_own)
+        return FinalSample(t, state.spacecraft, state.helicopter, h_d, phi_d,
+                           self.valid_state(n))
 
 
 def segmented_scan(body, carry, n: int, segment: int | None):
@@ -169,4 +182,4 @@ def rollout(loop: ClosedLoop, params: Params, n: int, *, key=None, observer=None
     last, status, acc, _ = carry
     final = loop.final(last, n)
     status = status_update(status, step_status(final.x_s, final.x_h, final.valid), n)
-    return observer.finish(acc, ys, final, status, n)
+    return observer.finish(acc, ys, final, status, n, loop)

@@ -8,7 +8,7 @@
 
 An observer is a static component: `init(dtype) -> acc`, `update(acc, record) -> acc` every
 step, `emit(record)` stacked by the scan every `stride` steps, and `finish(acc, ys, final,
-status)`. The engine (`jaxemu.engine`) runs the failure check for every observer.
+status, n, loop)`. The engine (`jaxemu.engine`) runs the failure check for every observer.
 """
 from __future__ import annotations
 
@@ -87,8 +87,7 @@ class Rollout(NamedTuple):
 
 
 def _emit(rec: StepRecord):
-    return (rec.t, rec.x_s, rec.x_h, rec.f1, rec.f2, rec.sticks, rec.h_d, rec.phi_d, rec.valid,
-            rec.valid_input)
+    return (rec.x_s, rec.x_h, rec.f1, rec.f2, rec.sticks)
 
 
 def _append(seq, last):
@@ -96,20 +95,28 @@ def _append(seq, last):
                                   seq, last)
 
 
-def _to_rollout(ys, final: FinalSample | None, status: StatusAcc) -> Rollout:
-    t, x_s, x_h, f1, f2, eo, h_d, phi_d, valid, valid_in = ys
+def _to_rollout(ys, final: FinalSample | None, status: StatusAcc, loop, every: int,
+                n: int) -> Rollout:
+    """The Rollout of the emitted steps 0, every, 2 every, ... (and t_n); times, desired
+    trajectory and masks are the loop's own (`ClosedLoop.times`, `desired_at`, `valid_*`)."""
+    x_s, x_h, f1, f2, eo = ys
+    k_in = jnp.arange(f1.shape[0]) * every
     if final is not None:
-        t, x_s, x_h, h_d, phi_d, valid = _append(
-            (t, x_s, x_h, h_d, phi_d, valid),
-            (final.t, final.x_s, final.x_h, final.h_d, final.phi_d, final.valid))
+        x_s, x_h = _append((x_s, x_h), (final.x_s, final.x_h))
+        k_st = jnp.concatenate([k_in, jnp.asarray([n])])
+    else:
+        k_st = k_in
+    t = loop.times(k_st)
+    h_d, phi_d = loop.desired_at(t, x_s)
     return Rollout(
         t=t, z_s=-x_s.h, phi_s=x_s.phi, y_s=x_s.y, z_h=-x_h.h, phi_h=x_h.phi, y_h=x_h.y,
         z_d=-h_d, phi_d=phi_d, f1=f1, f2=f2, delta_coll=eo.coll, delta_roll=eo.roll,
         delta_collref=eo.coll_ref, delta_rollref=eo.roll_ref,
         delta_coll_newref=eo.coll_newref, delta_roll_newref=eo.roll_newref,
         delta_coll_emu=eo.coll_emu, delta_roll_emu=eo.roll_emu, saturated=eo.saturated,
-        stick_excess=eo.excess, valid=valid, diverged=status.code != 0, spacecraft=x_s,
-        helicopter=x_h, valid_input=valid_in, status=status.code, first_failure=status.first)
+        stick_excess=eo.excess, valid=loop.valid_state(k_st), diverged=status.code != 0,
+        spacecraft=x_s, helicopter=x_h, valid_input=loop.valid_input(k_in),
+        status=status.code, first_failure=status.first)
 
 
 @component
@@ -134,8 +141,9 @@ class SaveRollout:
     def emit(self, rec: StepRecord):
         return _emit(rec)
 
-    def finish(self, acc, ys, final: FinalSample, status: StatusAcc, n: int) -> Rollout:
-        return _to_rollout(ys, final if n % self.every == 0 else None, status)
+    def finish(self, acc, ys, final: FinalSample, status: StatusAcc, n: int, loop) -> Rollout:
+        return _to_rollout(ys, final if n % self.every == 0 else None, status, loop,
+                           self.every, n)
 
 
 def SaveEvery(every: int) -> SaveRollout:
@@ -162,7 +170,7 @@ class SaveMetrics:
     def emit(self, rec: StepRecord):
         return None
 
-    def finish(self, acc, ys, final: FinalSample, status: StatusAcc, n: int):
+    def finish(self, acc, ys, final: FinalSample, status: StatusAcc, n: int, loop):
         acc = accumulate_state(acc, final.x_s, final.x_h, final.h_d, final.valid)
         return metrics_finish(acc, status)
 
