@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import platform
-import tempfile
 
 import jax
 import numpy as np
 
 from .emulator import Gains
+from .jsonio import write_json_atomic
 from .options import MODES, check_options
 
 __all__ = ["SCHEMA_VERSION", "GainsFileError", "load_gains_file", "read_gains_file",
@@ -42,23 +41,6 @@ def versions() -> dict:
     from . import __version__
     return {"jaxemu": __version__, "jax": jax.__version__, "optax": optax.__version__,
             "numpy": np.__version__, "python": platform.python_version()}
-
-
-def write_json_atomic(path: str, payload: dict) -> None:
-    """Write `payload` as JSON so that `path` is always either the old or the new file."""
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=d)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=1, allow_nan=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def encode_tree(tree) -> dict:

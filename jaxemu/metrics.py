@@ -3,8 +3,8 @@
 Every metric is a reduction of one per-sample term over one mask:
 
     state samples t_0..t_n, mask `valid` (k <= round(tf/dt)):
-        e_z = z_h - z_s, e_phi = phi_h - phi_s, e_y = y_h - y_s, guidance = z_s - z_d
-        -> max |.| and mean of squares (RMS = its square root)
+        e_z = z_h - z_s, e_phi = phi_h - phi_s, e_y = y_h - y_s, guidance = z_s - z_d,
+        and the helicopter's roll phi_h -> max |.| and mean of squares (RMS = its root)
     input steps t_0..t_{n-1}, mask `valid_input` (k + 1 <= round(tf/dt): input k acts over
     [t_k, t_k+1], inside the trajectory):
         stick rate^2 ((s_k - s_{k-1})/dt)^2 of both sticks (s_{-1} = s_0), stick excess^2,
@@ -64,18 +64,19 @@ class TrackingErrors(NamedTuple):
     mse_excess: Any         # mean squared stick excess beyond its limit [rad^2]
     saturated_fraction: Any  # fraction of input steps with a clipped stick
     min_thrust: Any         # smallest thrust [N]
+    max_roll_h: Any         # largest |phi_h| [rad] (the helicopter's roll range)
     status: Any             # Status code (int32)
     first_failure: Any      # first failing step (state sample index), -1 if none
     diverged: Any           # status != OK
 
 
-_TERMS = ("ez", "ephi", "ey", "guidance")
+_TERMS = ("ez", "ephi", "ey", "guidance", "roll_h")
 
 
 def state_terms(x_s, x_h, h_d) -> dict:
     """The per-sample errors (e_z = z_h - z_s with z = -h, etc.)."""
     return {"ez": x_s.h - x_h.h, "ephi": x_h.phi - x_s.phi, "ey": x_h.y - x_s.y,
-            "guidance": h_d - x_s.h}
+            "guidance": h_d - x_s.h, "roll_h": x_h.phi}
 
 
 def _rate_sq(s, s_prev, dt):
@@ -162,8 +163,9 @@ def metrics_finish(acc: MetricsAcc, status: StatusAcc) -> TrackingErrors:
     return TrackingErrors(
         acc.max["ez"], jnp.sqrt(mse["ez"]), acc.max["ephi"], jnp.sqrt(mse["ephi"]),
         acc.max["ey"], jnp.sqrt(mse["ey"]), acc.max["guidance"], jnp.sqrt(mse["guidance"]),
-        mse["ez"], mse["ephi"], acc.rate_sq / ni, acc.excess_sq / ni, acc.n_sat.astype(dtype) / ni,
-        acc.min_thrust, status.code, status.first, status.code != 0)
+        mse["ez"], mse["ephi"], acc.rate_sq / ni, acc.excess_sq / ni,
+        acc.n_sat.astype(dtype) / ni, acc.min_thrust, acc.max["roll_h"], status.code,
+        status.first, status.code != 0)
 
 
 def tracking_errors(rollout) -> TrackingErrors:
@@ -187,5 +189,5 @@ def tracking_errors(rollout) -> TrackingErrors:
         mx["ez"], jnp.sqrt(mse["ez"]), mx["ephi"], jnp.sqrt(mse["ephi"]), mx["ey"],
         jnp.sqrt(mse["ey"]), mx["guidance"], jnp.sqrt(mse["guidance"]), mse["ez"], mse["ephi"],
         mean_in(rate), mean_in(r.stick_excess**2),
-        jnp.sum(mi & r.saturated, axis=-1) / ni, min_thrust, r.status, r.first_failure,
-        r.status != 0)
+        jnp.sum(mi & r.saturated, axis=-1) / ni, min_thrust, mx["roll_h"], r.status,
+        r.first_failure, r.status != 0)

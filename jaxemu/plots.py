@@ -112,3 +112,86 @@ def plot_monte_carlo(metrics: dict, inputs: dict, path: str, title: str = "") ->
     for a in ax:
         a.grid(alpha=0.3)
     return _save(plt, fig, path, title)
+
+
+def plot_margins(gains, params, report: dict, path: str, *, dt: float = 0.01,
+                 title: str = "") -> str:
+    """Bode (magnitude, phase) and Nyquist plots of the height and roll loops L(z) with the
+    gain and phase margins, Ms and the crossovers marked. Writes a PNG to `path`."""
+    from .stability import LOOPS, frequency_grid, loop_response
+    plt = _mpl()
+    w = frequency_grid(dt, 3000, 1e-3)
+    fig, ax = plt.subplots(3, 2, figsize=(12, 12))
+    for j, loop in enumerate(LOOPS):
+        L = np.asarray(loop_response(gains, loop, params, w, dt=dt))
+        m = report[loop]
+        mag, ph = 20 * np.log10(np.abs(L)), np.degrees(np.unwrap(np.angle(L)))
+        ph = ph - 360 * np.round((ph[np.argmin(np.abs(mag))] + 180) / 360) if m["stable"] else ph
+        a0, a1, a2 = ax[0, j], ax[1, j], ax[2, j]
+        a0.semilogx(w, mag, "C0")
+        a0.axhline(0, color="k", lw=0.8)
+        a1.semilogx(w, ph, "C0")
+        a1.axhline(-180, color="k", lw=0.8)
+        for a in (a0, a1):
+            a.axvline(np.pi / dt, color="C7", ls=":", lw=1)
+            a.grid(alpha=0.3, which="both")
+        a0.set_ylabel("|L| [dB]")
+        a1.set_ylabel("phase of L [deg]")
+        a1.set_xlabel("frequency [rad/s] (dotted: Nyquist pi/dt)")
+        a0.set_title(f"({'ab'[j]}) {loop} loop" + ("" if m["stable"] else ": UNSTABLE"),
+                     loc="left", fontsize=10)
+        if m["stable"]:
+            wgc, wpc = m["gain_crossover_rad_s"], m["phase_crossover_rad_s"]
+            if wgc is not None and np.isfinite(wgc):
+                a0.axvline(wgc, color="C3", ls="--", lw=1)
+                a1.axvline(wgc, color="C3", ls="--", lw=1)
+                a1.annotate("", (wgc, -180 + m["phase_margin_deg"]), (wgc, -180),
+                            arrowprops=dict(arrowstyle="<->", color="C3"))
+                a1.text(wgc, -180 + m["phase_margin_deg"] / 2,
+                        f"  PM {m['phase_margin_deg']:.1f} deg\n  DM {m['delay_margin_s']*1e3:.1f} ms",
+                        color="C3", fontsize=9, va="center")
+            if wpc is not None and np.isfinite(wpc):
+                a0.axvline(wpc, color="C2", ls="--", lw=1)
+                a0.annotate("", (wpc, 0), (wpc, -m["gain_margin_db"]),
+                            arrowprops=dict(arrowstyle="<->", color="C2"))
+                a0.text(wpc, -m["gain_margin_db"] / 2, f"  GM {m['gain_margin_db']:.1f} dB",
+                        color="C2", fontsize=9, va="center")
+        keep = np.abs(L) < 8
+        a2.plot(L.real[keep], L.imag[keep], "C0", lw=1.2, label="L(exp(j w dt))")
+        a2.plot(L.real[keep], -L.imag[keep], "C0:", lw=0.8)
+        th = np.linspace(0, 2 * np.pi, 400)
+        a2.plot(np.cos(th), np.sin(th), "k", lw=0.6, label="unit circle")
+        a2.plot([-1], [0], "kx", ms=8)
+        if m["stable"]:
+            r = 1 / m["ms"]
+            a2.plot(-1 + r * np.cos(th), r * np.sin(th), "C3--", lw=1,
+                    label=f"|1 + L| = 1/Ms (Ms {m['ms']:.2f})")
+        a2.set_xlim(-3, 1.5)
+        a2.set_ylim(-2.5, 2.5)
+        a2.set_aspect("equal")
+        a2.set_xlabel("Re L")
+        a2.set_ylabel("Im L")
+        a2.set_title(f"({'cd'[j]}) Nyquist, {loop} loop", loc="left", fontsize=10)
+        a2.grid(alpha=0.3)
+        a2.legend(fontsize=8, loc="lower left")
+    return _save(plt, fig, path, title)
+
+
+def plot_margins_along(along: dict, path: str, title: str = "") -> str:
+    """Gain, phase and delay margins and Ms of both loops against time along a rollout
+    (`stability.margins_along`). Writes a PNG to `path`."""
+    plt = _mpl()
+    t = along["t"]
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    rows = (("gain_margin_db", "|GM| [dB]", np.abs), ("phase_margin_deg", "PM [deg]", None),
+            ("delay_margin_s", "delay margin [s]", None), ("ms", "Ms", None))
+    for a, (key, label, f) in zip(ax.ravel(), rows):
+        for loop, style in (("height", "C0-"), ("roll", "C1-")):
+            v = np.asarray(getattr(along[loop], key), float)
+            a.plot(t, f(v) if f else v, style, label=f"{loop} loop")
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    for a in ax[-1]:
+        a.set_xlabel("time [s]")
+    return _save(plt, fig, path, title)

@@ -7,6 +7,7 @@ import math
 
 import jaxemu as je
 from jaxemu.options import check_mode, check_options, options_diff
+from jaxemu.stability import MarginRequirements
 
 from .batches import default_ranges
 from .loss import LossConfig
@@ -27,7 +28,10 @@ class TuneConfig:
     seed of the batch; checkpoint_every: steps between checkpoints. robust: None, or "mean" /
     "cvar": draw a fresh batch each step (key fold_in(seed, step)) with the plant constants
     perturbed as in `jaxemu.ScenarioDist` (nominal emulator model) and minimise the mean or
-    the CVaR at level `alpha` of the per-trajectory losses.
+    the CVaR at level `alpha` of the per-trajectory losses. margins: `MarginRequirements`
+    (feedback mode only): the loss adds margin_weight times `jaxemu.stability.margin_penalty`
+    of the nominal model's loops, at hover and at the heave gain cos(max |phi0|) of the most
+    rolled landing of the ranges.
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -43,6 +47,8 @@ class TuneConfig:
     checkpoint_every: int = 25
     robust: str | None = None
     alpha: float = 0.9
+    margins: MarginRequirements | None = None
+    margin_weight: float = 1.0
 
     def __post_init__(self):
         if self.robust not in (None, "mean", "cvar"):
@@ -68,11 +74,24 @@ class TuneConfig:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         if self.ranges is None:
             object.__setattr__(self, "ranges", default_ranges(self.mode))
+        if self.margins is not None and not self.margins.any:
+            object.__setattr__(self, "margins", None)
+        if self.margins is not None and self.mode != "feedback":
+            raise ValueError("margin constraints apply to the 'feedback' law only: in 'paper' "
+                             "and 'literal' the PID closes no loop through the helicopter")
+        if not (isinstance(self.margin_weight, (int, float)) and self.margin_weight > 0):
+            raise ValueError(f"margin_weight must be > 0, got {self.margin_weight!r}")
         object.__setattr__(self, "options", options_diff(check_options(dict(self.options))))
 
     @property
     def dt(self) -> float:
         return self.options.get("dt", je.OPTIONS["dt"])
+
+    @property
+    def height_scales(self) -> tuple:
+        """Heave-gain scales the margins must hold at: hover and the most rolled landing."""
+        phi = max(abs(self.ranges.phi0[0]), abs(self.ranges.phi0[1]))
+        return (1.0,) if phi == 0 else (1.0, math.cos(phi))
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -84,4 +103,6 @@ class TuneConfig:
         d = dict(d)
         d["ranges"] = je.Ranges.from_dict(d["ranges"])
         d["loss"] = LossConfig(**d["loss"])
+        if d.get("margins") is not None:
+            d["margins"] = MarginRequirements(**d["margins"])
         return cls(**d)

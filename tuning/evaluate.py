@@ -17,14 +17,15 @@ import numpy as np
 
 import jaxemu as je
 
-from jaxemu.gainsfile import GainsFileError, read_gains_file, write_json_atomic
+from jaxemu.gainsfile import GainsFileError, read_gains_file
+from jaxemu.jsonio import write_json_atomic
 from jaxemu.options import OPTIONS
 
 from .batches import Ranges, as_arrays, default_ranges, heldout_batch, read_cases
 
 __all__ = ["evaluate_cases", "summarise", "main"]
 
-CASE_KEYS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey")
+CASE_KEYS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "max_roll_h")
 
 
 def evaluate_cases(gains: je.Gains, cases: je.Trajectory, *, mode: str, options: dict,

@@ -17,6 +17,8 @@ import jaxemu as je
 from jaxemu.gainsfile import (GainsFileError, decode_tree, encode_tree, gains_payload,
                               read_gains_file, versions, write_json_atomic)
 
+from jaxemu.stability import margin_penalty
+
 from .batches import grid_batch, random_batch
 from .config import TuneConfig
 from .loss import batch_loss
@@ -44,15 +46,23 @@ def _stages(cfg: TuneConfig, train):
     return [(0, half, PID_MASK, trial1), (half, cfg.steps, D_MASK, train)]
 
 
-_STATIC = ("mode", "n_steps", "options", "loss", "batched")
+_STATIC = ("mode", "n_steps", "options", "loss", "batched", "margins", "margin_weight",
+           "height_scales")
 
 
-def _loss(gains, batch, params, controller, *, mode, n_steps, options, loss, batched=False):
-    """`params` is a (plant, model) pair when `batched` (one plant per trajectory)."""
+def _loss(gains, batch, params, controller, *, mode, n_steps, options, loss, batched=False,
+          margins=None, margin_weight=1.0, height_scales=(1.0,)):
+    """`params` is a (plant, model) pair when `batched` (one plant per trajectory). With
+    `margins`, the margin penalty of the nominal model's loops is added."""
     plant, model = params if batched else (params, None)
     value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
                             options=dict(options), model=model, params_batched=batched,
                             controller=controller)
+    if margins is not None:
+        nominal = model if batched else plant
+        value = value + margin_weight * margin_penalty(
+            gains, nominal, margins, dt=dict(options).get("dt", je.OPTIONS["dt"]),
+            height_scales=height_scales)
     return value, jnp.any(aux.diverged)
 
 
@@ -73,7 +83,9 @@ def _static(cfg: TuneConfig, batch, batched: bool = False) -> dict:
     """The compile-time part of the loss: module-level jits are reused across runs."""
     tf_max = cfg.ranges.tf[1] if batched else batch.tf
     return dict(mode=cfg.mode, n_steps=je.n_steps_for(tf_max, cfg.dt),
-                options=tuple(sorted(cfg.options.items())), loss=cfg.loss, batched=batched)
+                options=tuple(sorted(cfg.options.items())), loss=cfg.loss, batched=batched,
+                margins=cfg.margins, margin_weight=cfg.margin_weight,
+                height_scales=cfg.height_scales)
 
 
 def _objective(cfg: TuneConfig, batch, scales, params, controller):

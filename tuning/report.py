@@ -13,24 +13,94 @@ from .batches import heldout_batch
 from .evaluate import evaluate_cases, summarise
 from .optim import from_theta
 
-__all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials"]
+__all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials",
+           "margins_summary", "format_margins"]
 
 
 def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None) -> dict:
-    """{"start"|"tuned": {"train"|"heldout": summary}} and the worst held-out case."""
+    """{"start"|"tuned": {"train"|"heldout": summary}}, the worst held-out case and the
+    largest helicopter roll on the held-out set of each gain set."""
     held = heldout_batch(cfg.ranges, train)
-    out, worst = {}, None
+    out, worst, roll = {}, None, {}
     for name, g in (("start", start), ("tuned", tuned)):
         out[name] = {}
         for set_name, batch in (("train", train), ("heldout", held)):
             res = evaluate_cases(g, batch, mode=cfg.mode, options=cfg.options, params=params)
             out[name][set_name] = summarise(res)
+            if set_name == "heldout":
+                roll[name] = float(np.max(res["max_roll_h"][~res["diverged"]], initial=0.0))
             if name == "tuned" and set_name == "heldout":
                 i = int(np.nanargmax(np.where(res["diverged"], np.inf, res["max_ez"])))
                 worst = {"z0": float(res["z0"][i]), "phi0": float(res["phi0"][i]),
                          "tf": float(res["tf"][i])}
     out["worst_heldout"] = worst
+    out["max_roll_heldout"] = roll
     return out
+
+
+def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=None) -> dict:
+    """SPEC 13's margins of both loops at hover and, with `max_roll` [rad], the worst of each
+    over the landings' roll range: along a rollout the height loop is the hover loop with its
+    gain times cos(phi_h) (the roll loop does not change), so the range is covered by 21
+    scales in [cos(max_roll), 1]. With the config's requirements: whether all are met."""
+    import math
+    from jaxemu.margins import margins_report, to_json
+    from jaxemu.stability import _scaled, loop_margins
+    params = je.paper_params() if params is None else params
+    hover = margins_report(gains, params, cfg.dt)
+    out = {"hover": to_json(hover)}
+    ok = all(m["stable"] for m in hover.values())
+    req = cfg.margins
+    if req is not None:
+        ok = all(req.met(m) for m in hover.values())
+    if max_roll is not None:
+        worst = {}
+        for s in np.linspace(math.cos(max_roll), 1.0, 21):
+            m = loop_margins(_scaled(gains, "height", s), "height", params, dt=cfg.dt)
+            if req is not None:
+                ok &= req.met(m)
+            if not m["stable"]:
+                worst = {"stable": False}
+                ok = False
+                break
+            for k, f in (("gain_margin_db", lambda a, b: min(abs(a), abs(b))),
+                         ("phase_margin_deg", min), ("delay_margin_s", min), ("ms", max)):
+                worst[k] = m[k] if k not in worst else f(worst[k], m[k])
+            worst["stable"] = True
+        out["height_along_heldout"] = {"max_roll_rad": max_roll, **{
+            k: (v if isinstance(v, bool) else float(v)) for k, v in worst.items()}}
+    if req is not None:
+        import dataclasses
+        out["requirements"] = dataclasses.asdict(req)
+    out["met"] = bool(ok)
+    return out
+
+
+def format_margins(by_name: dict) -> str:
+    """Table rows of `margins_summary` results, one per gain set and loop."""
+    head = (f"{'gains':>6} {'loop':>6} {'GM dB':>7} {'PM deg':>7} {'DM s':>7} {'Ms':>6} "
+            f"{'alpha':>6} {'w_gc':>7}   along held-out (height): |GM| PM DM Ms")
+    lines = [head, "-" * len(head)]
+    g = lambda v, p: ("inf" if v == "inf" else "-" if v is None else f"{v:.{p}f}")
+    for name, ms in by_name.items():
+        for loop, m in ms["hover"].items():
+            tail = ""
+            a = ms.get("height_along_heldout")
+            if loop == "height" and a:
+                tail = ("   unstable" if not a.get("stable") else
+                        f"   {a['gain_margin_db']:.2f} {a['phase_margin_deg']:.1f} "
+                        f"{a['delay_margin_s']:.4f} {a['ms']:.3f}")
+            if not m["stable"]:
+                lines.append(f"{name:>6} {loop:>6}  UNSTABLE")
+                continue
+            lines.append(f"{name:>6} {loop:>6} {g(m['gain_margin_db'], 2):>7} "
+                         f"{g(m['phase_margin_deg'], 2):>7} {g(m['delay_margin_s'], 4):>7} "
+                         f"{g(m['ms'], 3):>6} {g(m['disk_alpha'], 3):>6} "
+                         f"{g(m['gain_crossover_rad_s'], 2):>7}{tail}")
+        if "requirements" in ms:
+            lines.append(f"{'':>6} requirements {ms['requirements']}: "
+                         f"{'met' if ms['met'] else 'NOT met'}")
+    return "\n".join(lines)
 
 
 def paper_trials(cfg, gains_by_name: dict, params=None) -> dict:

@@ -17,12 +17,14 @@ import sys
 import jax
 
 import jaxemu as je
-from jaxemu.gainsfile import GainsFileError, read_gains_file, write_json_atomic
+from jaxemu.gainsfile import GainsFileError, read_gains_file
+from jaxemu.jsonio import write_json_atomic
 
 from .batches import default_ranges
 from .config import PROTOCOLS, TuneConfig
 from .loop import robust_batch, training_batch, tune
 from .loss import LossConfig
+from jaxemu.stability import MarginRequirements
 
 __all__ = ["TuneConfig", "tune", "training_batch", "robust_batch", "main", "PROTOCOLS"]
 
@@ -71,6 +73,16 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="fresh uncertain batch each step (model spreads of "
                          "jaxemu.ScenarioDist); minimise its mean or CVaR")
     ap.add_argument("--alpha", type=float, default=d(0.9), help="CVaR level for --robust cvar")
+    ap.add_argument("--min-gain-margin", type=float, metavar="DB",
+                    help="feedback loops: gain margin at least this [dB] (SPEC 13)")
+    ap.add_argument("--min-phase-margin", type=float, metavar="DEG",
+                    help="feedback loops: phase margin at least this [deg]")
+    ap.add_argument("--max-ms", type=float, metavar="MS",
+                    help="feedback loops: sensitivity peak Ms at most this")
+    ap.add_argument("--min-delay-margin", type=float, metavar="S",
+                    help="feedback loops: delay margin at least this [s]")
+    ap.add_argument("--margin-weight", type=float, default=d(1.0),
+                    help="weight of the margin penalty in the loss")
     ap.add_argument("--checkpoint-every", type=int, default=d(25),
                     help="steps between checkpoints")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -84,10 +96,13 @@ def _config_from_args(a) -> TuneConfig:
                        tuple(a.tf) if a.tf else base.tf, a.amax)
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate}
     loss = LossConfig(a.z_scale, a.phi_scale, a.effort, a.saturation, a.worst_p)
+    margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,
+                                 a.min_delay_margin)
     return TuneConfig(mode=a.mode, protocol=a.protocol, steps=a.steps, lr=a.lr, clip=a.clip,
                       batch=a.batch, grid=a.grid, ranges=ranges, loss=loss, options=options,
                       seed=a.seed, checkpoint_every=a.checkpoint_every, robust=a.robust,
-                      alpha=a.alpha)
+                      alpha=a.alpha, margins=margins if margins.any else None,
+                      margin_weight=a.margin_weight)
 
 
 #: What each configuration flag sets, for the --resume comparison.
@@ -103,6 +118,11 @@ _FLAG_FIELDS = {
     "effort": lambda c: c.loss.effort, "saturation": lambda c: c.loss.saturation,
     "worst_p": lambda c: c.loss.worst_p, "robust": lambda c: c.robust,
     "alpha": lambda c: c.alpha, "checkpoint_every": lambda c: c.checkpoint_every,
+    "min_gain_margin": lambda c: c.margins and c.margins.min_gain_margin_db,
+    "min_phase_margin": lambda c: c.margins and c.margins.min_phase_margin_deg,
+    "max_ms": lambda c: c.margins and c.margins.max_ms,
+    "min_delay_margin": lambda c: c.margins and c.margins.min_delay_margin_s,
+    "margin_weight": lambda c: c.margin_weight,
 }
 
 
@@ -174,6 +194,11 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
         for name, t in trials.items():
             print(f"{name:>14}: trial 1 max|e_z| {t['trial1']['max_ez']:.3g} m, trial 2 max|e_z| "
                   f"{t['trial2']['max_ez']:.3g} m (rms {t['trial2']['rms_ez']:.3g} m)")
+    if cfg.mode == "feedback":
+        mg = {name: report.margins_summary(cfg, g, ev["max_roll_heldout"].get(name))
+              for name, g in (("start", start), ("tuned", tuned))}
+        extra["margins"] = mg
+        print(report.format_margins(mg))
     pngs = [report.plot_loss(payload["loss_history"], stem + "_loss.png",
                              f"{cfg.mode} mode, protocol {cfg.protocol}, options "
                              f"{cfg.options or '{}'}",

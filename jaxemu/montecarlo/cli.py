@@ -14,7 +14,8 @@ import sys
 import jax
 
 from ..emulator import Gains, default_gains
-from ..gainsfile import GainsFileError, load_gains_file, write_json_atomic
+from ..gainsfile import GainsFileError, load_gains_file
+from ..jsonio import write_json_atomic
 from ..options import MODES
 from ..params import mars_params, paper_params
 from ..scenarios import ScenarioDist, mars_dist

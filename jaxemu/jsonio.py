@@ -1,0 +1,48 @@
+"""JSON helpers shared by every file jaxemu writes: atomic writes and the spelling of
+non-finite numbers (SPEC section 13: an infinite value is the string "inf")."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+
+__all__ = ["write_json_atomic", "json_number", "from_json_number"]
+
+
+def write_json_atomic(path: str, payload: dict) -> None:
+    """Write `payload` as JSON so that `path` is always either the old or the new file
+    (temporary file in the same folder, fsync, os.replace). NaN/inf are refused: spell them
+    with `json_number`."""
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=d)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, indent=1, allow_nan=False)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def json_number(v):
+    """A float for JSON: +-inf as "inf" / "-inf", NaN as null."""
+    v = float(v)
+    if math.isnan(v):
+        return None
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return v
+
+
+def from_json_number(v):
+    """Inverse of `json_number`."""
+    if v is None:
+        return math.nan
+    if v in ("inf", "-inf"):
+        return float(v)
+    return float(v)
