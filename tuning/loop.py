@@ -207,7 +207,9 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
                                  f"holds no checkpoint this tuner can resume; start a new run")
         scales = np.asarray(prev["checkpoint"]["scales"], float)
     else:
-        st = _static(cfg, train)
+        # the curvature of the tracking loss alone: the margin penalty is zero or dominant
+        # at the start, and its curvature says nothing of the size of a gain's effect
+        st = {**_static(cfg, train), "margins": None}
         scales = curvature_scales(
             None, start, cfg.mode,
             diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, **st))

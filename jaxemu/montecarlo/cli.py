@@ -2,13 +2,18 @@
 
     python -m jaxemu.montecarlo --n N [--seed S] [--mode M] [--gains FILE] [--chunk C]
                                 [--json OUT] [--plot PNG] [--preset paper|mars] [--float64]
+                                [--campaign DIR [--coordinator HOST:PORT --num-processes P
+                                 --process-id I | --distributed]]
 
 A gains file's mode and options (`simulate` keywords) are honoured. Bad arguments exit 2 and
-write nothing.
+write nothing. With --campaign, the run is split into chunk files of --chunk scenarios in
+DIR (`jaxemu.montecarlo.campaign`): a rerun computes only the missing ones, and several
+processes (jax.distributed) share them; process 0 prints and writes the summary.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import jax
@@ -39,7 +44,38 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", choices=("paper", "mars"), default="paper",
                     help="paper: Earth constants; mars: Mars gravity, bounded thrust, tf 25-40 s")
     ap.add_argument("--float64", action="store_true", help="run in double precision")
+    ap.add_argument("--campaign", metavar="DIR",
+                    help="chunked, resumable run in DIR (chunk files of --chunk scenarios, "
+                         "default 4096)")
+    ap.add_argument("--coordinator", metavar="HOST:PORT",
+                    help="jax.distributed coordinator (also $JAXEMU_COORDINATOR)")
+    ap.add_argument("--num-processes", type=int, help="processes in all ($JAXEMU_NUM_PROCESSES)")
+    ap.add_argument("--process-id", type=int, help="this process ($JAXEMU_PROCESS_ID)")
+    ap.add_argument("--distributed", action="store_true",
+                    help="jax.distributed.initialize() detecting the cluster (SLURM, ...)")
     return ap
+
+
+def _distributed(a):
+    """(process index, process count), initialising jax.distributed when asked to."""
+    coord = a.coordinator or os.environ.get("JAXEMU_COORDINATOR")
+    num = a.num_processes if a.num_processes is not None else os.environ.get(
+        "JAXEMU_NUM_PROCESSES")
+    pid = a.process_id if a.process_id is not None else os.environ.get("JAXEMU_PROCESS_ID")
+    if coord or num is not None or pid is not None:
+        if not (coord and num is not None and pid is not None):
+            raise ValueError("several processes need --coordinator, --num-processes and "
+                             "--process-id together (or $JAXEMU_COORDINATOR, "
+                             "$JAXEMU_NUM_PROCESSES, $JAXEMU_PROCESS_ID)")
+        num, pid = int(num), int(pid)
+        if not (num >= 1 and 0 <= pid < num):
+            raise ValueError(f"--process-id must be in [0, {num}), got {pid}")
+        if num > 1:
+            jax.distributed.initialize(coordinator_address=coord, num_processes=num,
+                                       process_id=pid)
+    elif a.distributed:
+        jax.distributed.initialize()
+    return jax.process_index(), jax.process_count()
 
 
 def _bar(done, n):
@@ -72,13 +108,45 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    res = monte_carlo(jax.random.PRNGKey(a.seed), a.n, gains, mode=mode, params=params,
-                      dist=dist, chunk=a.chunk, progress=_bar, **opts)
+    campaign = bool(a.campaign)
+    try:
+        if not campaign and (a.coordinator or a.distributed or a.num_processes is not None
+                             or os.environ.get("JAXEMU_COORDINATOR")):
+            raise ValueError("several processes need --campaign DIR (the chunks they share)")
+        rank, count = _distributed(a) if campaign else (0, 1)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    key = jax.random.PRNGKey(a.seed)
+    if campaign:
+        from .campaign import CampaignError, run_campaign
+        config = {"n": a.n, "seed": a.seed, "mode": mode, "preset": a.preset,
+                  "gains": dict(zip(Gains._fields, map(float, gains))), "options": opts,
+                  "dist": dist.to_dict(), "float64": bool(a.float64)}
+        try:
+            res = run_campaign(a.campaign, config, key, a.n, gains, chunk=a.chunk or 4096,
+                               process_index=rank, process_count=count, mode=mode,
+                               params=params, dist=dist, **opts)
+        except CampaignError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        if res is None:
+            return 0
+    else:
+        res = monte_carlo(key, a.n, gains, mode=mode, params=params, dist=dist, chunk=a.chunk,
+                          progress=_bar, **opts)
     s, info = res.summary, res.info
-    print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
-          f"{info['steps']} steps each, {info['devices']} device(s): {info['seconds']:.2f} s "
-          f"(+{info['compile_seconds']:.1f} s compile), "
-          f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")
+    if campaign:
+        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
+              f"campaign {a.campaign}: {info['chunks']} chunks of {info['chunk']}, "
+              f"{info['processes']} process(es); this process computed "
+              f"{info['scenarios_this_process']} scenarios in "
+              f"{info['seconds_this_process']:.2f} s")
+    else:
+        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
+              f"{info['steps']} steps each, {info['devices']} device(s): "
+              f"{info['seconds']:.2f} s (+{info['compile_seconds']:.1f} s compile), "
+              f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")
     print(f"{'metric':>20} {'mean':>10} {'std':>10} {'p50':>10} {'p90':>10} {'p99':>10} "
           f"{'max':>10}")
     for k in METRICS:

@@ -94,6 +94,7 @@ def summarise_metrics(metrics: dict) -> dict:
 def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 params: Params | None = None, dist: ScenarioDist | None = None,
                 chunk: int | None = None, progress=None, first: int = 0, controller=None,
+                warmup: bool = True,
                 dt: float = OPTIONS["dt"], saturate: bool = OPTIONS["saturate"],
                 inversion: str = OPTIONS["inversion"],
                 reference: str = OPTIONS["reference"]) -> MonteCarloResult:
@@ -105,7 +106,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
     axis; `progress(done, n)` is called after each chunk. `first` lets several processes
     (hosts) share one global stream: process i runs `first = i * n` and the union equals one
-    run of all the scenarios.
+    run of all the scenarios. `warmup` runs one chunk first, untimed, so that the reported
+    rate excludes compilation (a campaign of many calls turns it off after its first).
     """
     check_positive_int("n", n)
     if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
@@ -140,9 +142,10 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     t0 = time.perf_counter()
     # compile once per device, outside the timed loop, through the same sharded path (a shard
     # of a NamedSharding array and a plain device_put array are different jit cache keys)
-    warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
-    jax.block_until_ready([local(key, sh.data, gains, params, dist, controller)
-                           for sh in warm.addressable_shards])
+    if warmup:
+        warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
+        jax.block_until_ready([local(key, sh.data, gains, params, dist, controller)
+                               for sh in warm.addressable_shards])
     t_compile = time.perf_counter() - t0
     parts_m, parts_i = [], []
     t0 = time.perf_counter()
