@@ -31,6 +31,12 @@ from .observers import Rollout, SaveRollout, SaveMetrics, SaveEvery, StepRecord
 from .engine import ClosedLoop, LoopState, rollout
 from .simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
 from .scenarios import Ranges, feasible, ScenarioDist, mars_dist
+from .divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
+                     sample_diverts, landing_report, read_scenarios)
+from .guidance import DivertGuidance
+from .options import TRACKS, LateralGains, DEFAULT_LATERAL
+from .linear import LinearModel, linearize
+from .stability import loop_margins, MarginRequirements
 from .montecarlo import MonteCarloResult, monte_carlo, summarise_metrics
 
 __version__ = "0.2.0"

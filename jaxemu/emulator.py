@@ -95,6 +95,8 @@ class EmulatorInput(NamedTuple):
     phi_s: Any
     h_h: Any        # helicopter altitude [m] and roll [rad] (feedback error)
     phi_h: Any
+    phi_target: Any = None   # the roll the feedback law makes the helicopter fly [rad]
+                             # (default phi_s; track="position": its thrust-vector roll)
 
 
 class EmulatorOutput(NamedTuple):
@@ -141,7 +143,8 @@ def emulator_step(state: EmulatorState, inputs: EmulatorInput, gains: Gains, mod
     coll_new = inputs.coll_ref + g.d * inputs.d2z_s
     roll_new = inputs.roll_ref + g.d1 * inputs.phi_s
     if mode == "feedback":
-        e_coll, e_roll = inputs.h_s - inputs.h_h, inputs.phi_s - inputs.phi_h
+        target = inputs.phi_s if inputs.phi_target is None else inputs.phi_target
+        e_coll, e_roll = inputs.h_s - inputs.h_h, target - inputs.phi_h
     else:
         e_coll, e_roll = coll_new - coll_emu, roll_new - roll_emu
     u_coll, pid_coll = _pid(state.coll, e_coll, g.k_coll, g.kd_coll, g.ki_coll, dt)

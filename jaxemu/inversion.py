@@ -14,7 +14,7 @@ from .options import check_inversion
 from .params import Params
 
 __all__ = ["theta_reference", "reference_sticks", "field_reference_sticks",
-           "spacecraft_reference_sticks"]
+           "spacecraft_reference_sticks", "position_reference_sticks"]
 
 
 def _theta(dh, d2h, phi, model: Params, inversion: str):
@@ -107,3 +107,52 @@ def spacecraft_reference_sticks(x_s, t, params: Params, controller, model: Param
     field = closed_loop_field(c, state, params, dt)
     point = x_s if dt is None else LoopPoint(x_s, state)
     return field_reference_sticks(point, t, field, model, inversion)
+
+
+#: Largest roll [rad] position tracking asks the helicopter for.
+POSITION_ROLL_LIMIT = 1.0
+
+
+def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
+    """Reference sticks that make the helicopter fly the spacecraft's altitude and lateral
+    position (track="position", beyond SPEC, SPEC 11), and the roll they ask for.
+
+    Along the spacecraft's closed-loop field (as `field_reference_sticks`), the helicopter's
+    planar thrust vector that reproduces the spacecraft's heave and lateral motion, with its
+    own damping (Eq. 7 body, SPEC 3):
+        T_h = d2h_s + g_h - z_w dh_s,   T_y = d2y_s - y_v dy_s,   phi_pos = atan2(T_y, T_h).
+    phi_pos is clipped to +-POSITION_ROLL_LIMIT (1 rad): where the helicopter's rotor thrust
+    T_h approaches zero (a descent near its terminal speed g_h / |z_w|, 14 m/s by default)
+    no roll gives the lateral acceleration, and position tracking is lost rather than the
+    helicopter. The roll flown is phi_t = weight phi_pos + (1 - weight) phi_s (weight 1:
+    position, 0: attitude); Gamma_ref = m_h T_h / cos(phi_t) keeps the heave exact at that roll, and
+    theta_ref = 3 Gamma_ref / (k_nl c^3) + 1.5/c (Eq. 7 solved). Then
+        delta_collref = (theta'' + act_a1 theta' + act_a0 theta) / act_b0,
+        delta_rollref = (phi_t'' + k13 phi_t') / k12,
+    all time derivatives exact Lie derivatives (nested `jax.jvp`, up to the 4th of h_s, y_s).
+    Returns (delta_collref, delta_rollref, phi_t).
+    """
+    t = jnp.asarray(t, dtype=jnp.result_type(float))
+    sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
+
+    def along(g):
+        return lambda z, s: jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))[1]
+
+    dh = lambda z, s: sc(field(z, s)).h
+    dy = lambda z, s: sc(field(z, s)).y
+    d2h, d2y = along(dh), along(dy)
+
+    def phi_t(z, s):
+        t_h = d2h(z, s) + model.g_h - model.z_w * dh(z, s)
+        t_y = d2y(z, s) - model.y_v * dy(z, s)
+        phi_pos = jnp.clip(jnp.arctan2(t_y, t_h), -POSITION_ROLL_LIMIT, POSITION_ROLL_LIMIT)
+        return weight * phi_pos + (1.0 - weight) * sc(z).phi
+
+    def theta(z, s):
+        gamma = model.m_h * (d2h(z, s) + model.g_h - model.z_w * dh(z, s)) / jnp.cos(phi_t(z, s))
+        return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
+
+    dtheta, dphi = along(theta), along(phi_t)
+    d2theta, d2phi = along(dtheta), along(dphi)
+    return (_coll(theta(x_s, t), dtheta(x_s, t), d2theta(x_s, t), model),
+            _roll(dphi(x_s, t), d2phi(x_s, t), model), phi_t(x_s, t))

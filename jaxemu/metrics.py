@@ -60,11 +60,13 @@ class TrackingErrors(NamedTuple):
     rms_guidance: Any
     mse_ez: Any             # mean of e_z^2 [m^2]
     mse_ephi: Any           # [rad^2]
+    mse_ey: Any             # [m^2]
     mse_stick_rate: Any     # mean of both sticks' squared rates [(rad/s)^2]
     mse_excess: Any         # mean squared stick excess beyond its limit [rad^2]
     saturated_fraction: Any  # fraction of input steps with a clipped stick
     min_thrust: Any         # smallest thrust [N]
     max_roll_h: Any         # largest |phi_h| [rad] (the helicopter's roll range)
+    final_spacecraft: Any   # the spacecraft's state at the last valid sample (t = tf)
     status: Any             # Status code (int32)
     first_failure: Any      # first failing step (state sample index), -1 if none
     diverged: Any           # status != OK
@@ -125,13 +127,16 @@ class MetricsAcc(NamedTuple):
     min_thrust: Any
     prev_sticks: Any      # (coll, roll) of the previous step
     started: Any          # False before step 0 (then s_{-1} = s_0)
+    last_x_s: Any         # the spacecraft state at the last valid sample so far
 
 
 def metrics_init(dtype) -> MetricsAcc:
+    from .spacecraft import SpacecraftState
     z = jnp.zeros((), dtype)
     i = jnp.zeros((), jnp.int32)
     return MetricsAcc({k: z for k in _TERMS}, {k: z for k in _TERMS}, i, z, z, i, i,
-                      jnp.full((), jnp.inf, dtype), (z, z), jnp.zeros((), bool))
+                      jnp.full((), jnp.inf, dtype), (z, z), jnp.zeros((), bool),
+                      SpacecraftState(z, z, z, z, z, z))
 
 
 def accumulate_state(acc: MetricsAcc, x_s, x_h, h_d, valid) -> MetricsAcc:
@@ -139,7 +144,8 @@ def accumulate_state(acc: MetricsAcc, x_s, x_h, h_d, valid) -> MetricsAcc:
     mx = {k: jnp.where(valid, jnp.maximum(acc.max[k], jnp.abs(e)), acc.max[k])
           for k, e in terms.items()}
     sq = {k: jnp.where(valid, acc.sumsq[k] + e**2, acc.sumsq[k]) for k, e in terms.items()}
-    return acc._replace(max=mx, sumsq=sq, n_state=acc.n_state + valid)
+    last = type(x_s)(*(jnp.where(valid, a, b) for a, b in zip(x_s, acc.last_x_s)))
+    return acc._replace(max=mx, sumsq=sq, n_state=acc.n_state + valid, last_x_s=last)
 
 
 def accumulate_input(acc: MetricsAcc, coll, roll, excess, saturated, f1, f2, valid,
@@ -163,9 +169,9 @@ def metrics_finish(acc: MetricsAcc, status: StatusAcc) -> TrackingErrors:
     return TrackingErrors(
         acc.max["ez"], jnp.sqrt(mse["ez"]), acc.max["ephi"], jnp.sqrt(mse["ephi"]),
         acc.max["ey"], jnp.sqrt(mse["ey"]), acc.max["guidance"], jnp.sqrt(mse["guidance"]),
-        mse["ez"], mse["ephi"], acc.rate_sq / ni, acc.excess_sq / ni,
-        acc.n_sat.astype(dtype) / ni, acc.min_thrust, acc.max["roll_h"], status.code,
-        status.first, status.code != 0)
+        mse["ez"], mse["ephi"], mse["ey"], acc.rate_sq / ni, acc.excess_sq / ni,
+        acc.n_sat.astype(dtype) / ni, acc.min_thrust, acc.max["roll_h"], acc.last_x_s,
+        status.code, status.first, status.code != 0)
 
 
 def tracking_errors(rollout) -> TrackingErrors:
@@ -185,9 +191,12 @@ def tracking_errors(rollout) -> TrackingErrors:
     ni = jnp.maximum(jnp.sum(mi, axis=-1), 1).astype(r.t.dtype)
     mean_in = lambda v: jnp.sum(jnp.where(mi, v, 0.0), axis=-1) / ni
     min_thrust = jnp.min(jnp.where(mi, jnp.minimum(r.f1, r.f2), jnp.inf), axis=-1)
+    last = jnp.sum(m, axis=-1, keepdims=True) - 1
+    final = type(r.spacecraft)(*(jnp.take_along_axis(a, last, axis=-1)[..., 0]
+                                 for a in r.spacecraft))
     return TrackingErrors(
         mx["ez"], jnp.sqrt(mse["ez"]), mx["ephi"], jnp.sqrt(mse["ephi"]), mx["ey"],
         jnp.sqrt(mse["ey"]), mx["guidance"], jnp.sqrt(mse["guidance"]), mse["ez"], mse["ephi"],
-        mean_in(rate), mean_in(r.stick_excess**2),
-        jnp.sum(mi & r.saturated, axis=-1) / ni, min_thrust, mx["roll_h"], r.status,
+        mse["ey"], mean_in(rate), mean_in(r.stick_excess**2),
+        jnp.sum(mi & r.saturated, axis=-1) / ni, min_thrust, mx["roll_h"], final, r.status,
         r.first_failure, r.status != 0)

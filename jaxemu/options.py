@@ -8,12 +8,15 @@ anything is compiled.
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["MODES", "INVERSIONS", "REFERENCES", "OPTIONS", "check_mode", "check_inversion",
-           "check_reference", "check_dt", "check_positive_int", "check_bool", "check_options",
-           "options_diff"]
+__all__ = ["MODES", "INVERSIONS", "REFERENCES", "TRACKS", "OPTIONS", "STATIC_OPTIONS",
+           "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL", "check_mode", "check_inversion",
+           "check_reference", "check_track", "check_dt", "check_positive_int", "check_bool",
+           "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
+           "split_options"]
 
 #: Stick laws (SPEC section 5).
 MODES = ("paper", "literal", "feedback")
@@ -23,8 +26,31 @@ INVERSIONS = ("linear", "coupled")
 #: (beyond SPEC: the spacecraft's simulated state, see `jaxemu.inversion`).
 REFERENCES = ("desired", "spacecraft")
 
-#: `jaxemu.simulate` keywords a gains file's "options" may hold, with their defaults.
-OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired"}
+#: What the helicopter emulates (SPEC 11): "attitude" (h, phi; the paper's) or "position"
+#: (h, y; its roll is whatever its thrust vector needs).
+TRACKS = ("attitude", "position")
+
+#: `jaxemu.simulate` keywords a gains file's "options" may hold, with their defaults. The
+#: first five are structure (static); track_weight and lateral_gains are numbers (leaves:
+#: changing them never recompiles). lateral_gains None means `DEFAULT_LATERAL`.
+OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired",
+           "track": "attitude", "track_weight": 1.0, "lateral_gains": None}
+STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track")
+NUMERIC_OPTIONS = ("track_weight", "lateral_gains")
+
+
+class LateralGains(NamedTuple):
+    """PID of the lateral position error e_y = y_s - y_h [m] (track="position"), giving an
+    acceleration correction [m/s^2] that becomes a roll correction of 1/g_h rad per m/s^2:
+    k_y [1/s^2], kd_y [1/s], ki_y [1/s^3]."""
+    k_y: Any
+    kd_y: Any
+    ki_y: Any
+
+
+#: Hand-set lateral gains: an outer loop of ~1.4 rad/s and damping ~1, well inside the roll
+#: loop's ~16 rad/s crossover (the default feedback roll gains).
+DEFAULT_LATERAL = LateralGains(2.0, 3.0, 0.5)
 
 
 def _one_of(name, value, allowed):
@@ -43,6 +69,56 @@ def check_inversion(inversion) -> str:
 
 def check_reference(reference) -> str:
     return _one_of("reference", reference, REFERENCES)
+
+
+def check_track(track) -> str:
+    return _one_of("track", track, TRACKS)
+
+
+def check_track_weight(w):
+    """A number in [0, 1] (tracers pass)."""
+    if isinstance(w, bool):
+        raise ValueError(f"track_weight must be a number in [0, 1], got {w!r}")
+    try:
+        v = float(w)
+    except (TypeError, ValueError):
+        return w                                        # a tracer: checked in the scan
+    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+        raise ValueError(f"track_weight must be a number in [0, 1], got {w!r}")
+    return w
+
+
+def as_lateral_gains(g) -> LateralGains:
+    """`LateralGains` from None (the default), a LateralGains or a dict of its 3 fields (a
+    gains file's JSON); concrete values must be finite."""
+    if g is None:
+        return DEFAULT_LATERAL
+    if isinstance(g, dict):
+        if set(g) != set(LateralGains._fields):
+            raise ValueError(f"lateral_gains needs exactly {list(LateralGains._fields)}, got "
+                             f"{sorted(g)}")
+        g = LateralGains(**g)
+    if not isinstance(g, LateralGains):
+        raise TypeError(f"lateral_gains must be a LateralGains or a dict, got "
+                        f"{type(g).__name__}")
+    for k, v in g._asdict().items():
+        try:
+            ok = math.isfinite(float(v))
+        except (TypeError, ValueError):
+            continue                                    # a tracer
+        if isinstance(v, bool) or not ok:
+            raise ValueError(f"lateral_gains.{k} must be finite, got {v!r}")
+    return g
+
+
+def split_options(options: dict):
+    """(static options as a sorted tuple of items, numeric options as a dict), defaults
+    filled in: the first is hashable (a jit static argument), the second a pytree."""
+    full = {**OPTIONS, **options}
+    static = tuple(sorted((k, full[k]) for k in STATIC_OPTIONS))
+    numeric = {"track_weight": full["track_weight"],
+               "lateral_gains": as_lateral_gains(full["lateral_gains"])}
+    return static, numeric
 
 
 def check_dt(dt) -> float:
@@ -79,9 +155,24 @@ def check_options(options: dict) -> dict:
     check_bool("saturate", full["saturate"])
     check_inversion(full["inversion"])
     check_reference(full["reference"])
+    check_track(full["track"])
+    check_track_weight(full["track_weight"])
+    as_lateral_gains(full["lateral_gains"])
+    if full["track"] == "position" and (full["reference"] != "spacecraft"
+                                        or full["inversion"] != "coupled"):
+        raise ValueError('track="position" inverts the spacecraft\'s simulated motion through '
+                         'the helicopter\'s thrust vector: it needs reference="spacecraft" '
+                         'and inversion="coupled"')
     return options
 
 
 def options_diff(options: dict) -> dict:
-    """Only the options that differ from their defaults (what a gains file records)."""
-    return {k: v for k, v in options.items() if OPTIONS.get(k) != v}
+    """Only the options that differ from their defaults (what a gains file records), in
+    their JSON form (lateral_gains as a dict)."""
+    out = {}
+    for k, v in options.items():
+        if k == "lateral_gains" and v is not None:
+            v = {f: float(x) for f, x in as_lateral_gains(v)._asdict().items()}
+        if OPTIONS.get(k) != v:
+            out[k] = v
+    return out

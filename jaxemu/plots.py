@@ -195,3 +195,73 @@ def plot_margins_along(along: dict, path: str, title: str = "") -> str:
     for a in ax[-1]:
         a.set_xlabel("time [s]")
     return _save(plt, fig, path, title)
+
+
+def plot_divert(rollout, landing, path: str, title: str = "") -> str:
+    """A divert landing laid out like the paper's figures: (a) the path in the (y, height)
+    plane with the initial and the new target, the spacecraft and the helicopter; (b) e_z,
+    (c) e_y and (d) e_phi against time; (e) thrusts; (f) sticks. t_div is marked. Writes a
+    PNG to `path`."""
+    plt = _mpl()
+    r = {k: np.asarray(v) for k, v in rollout._asdict().items()
+         if k not in ("spacecraft", "helicopter")}
+    if r["t"].ndim != 1:
+        raise ValueError("plot_divert takes one (unbatched) rollout")
+    m, mu = r["valid"], r["valid_input"]
+    t, tu = r["t"][m], r["t"][:-1][mu]
+    y1, t_div = float(landing.y1), float(landing.t_div)
+    fig = plt.figure(figsize=(12, 11))
+    gs = fig.add_gridspec(4, 2)
+    a = fig.add_subplot(gs[0:2, 0])
+    a.plot(r["y_s"][m], -r["z_s"][m], "C1-", lw=1.6, label="spacecraft")
+    a.plot(r["y_h"][m], -r["z_h"][m], "C0:", lw=1.6, label="helicopter")
+    a.plot([0.0], [0.0], "kx", ms=9, label="initial target (y = 0)")
+    a.plot([y1], [0.0], "r*", ms=13, label=f"new target (y1 = {y1:.1f} m)")
+    k = int(np.argmin(np.abs(r["t"] - t_div)))
+    a.plot([r["y_s"][k]], [-r["z_s"][k]], "ko", ms=5, label=f"divert at t = {t_div:.1f} s")
+    a.set_xlabel("lateral position y [m]")
+    a.set_ylabel("height above ground -z [m]")
+    a.set_title("(a) path in the (y, height) plane", loc="left", fontsize=10)
+    a.grid(alpha=0.3)
+    a.legend(fontsize=8)
+    panels = [
+        (gs[0, 1], "b", "height error $z_h - z_s$ [m]", [(r["z_h"][m] - r["z_s"][m], "C3-", None)], t),
+        (gs[1, 1], "c", "lateral error $y_h - y_s$ [m]", [(r["y_h"][m] - r["y_s"][m], "C3-", None)], t),
+        (gs[2, 0], "d", "roll [rad]", [(r["phi_s"][m], "C1-", "spacecraft"),
+                                      (r["phi_h"][m], "C0:", "helicopter"),
+                                      (r["phi_h"][m] - r["phi_s"][m], "C3-", "$\\phi_h - \\phi_s$")], t),
+        (gs[2, 1], "e", "thrust [N]", [(r["f1"][mu], "C2-", "$F_1$"), (r["f2"][mu], "C4-", "$F_2$")], tu),
+        (gs[3, 0], "f", "collective stick [rad]", [(r["delta_coll"][mu], "C0-", "applied"),
+                                                  (r["delta_coll_newref"][mu], "k--", "reference")], tu),
+        (gs[3, 1], "g", "roll stick [rad]", [(r["delta_roll"][mu], "C0-", "applied"),
+                                            (r["delta_roll_newref"][mu], "k--", "reference")], tu),
+    ]
+    for spec, letter, ylabel, curves, tt in panels:
+        ax = fig.add_subplot(spec)
+        for y, style, label in curves:
+            ax.plot(tt, y, style, lw=1.3, label=label)
+        ax.axvline(t_div, color="k", ls=":", lw=1)
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"({letter})", loc="left", fontsize=10)
+        ax.grid(alpha=0.3)
+        if any(lbl for _, _, lbl in curves):
+            ax.legend(fontsize=8)
+        if letter in ("f", "g"):
+            ax.set_xlabel("time [s]")
+    return _save(plt, fig, path, title)
+
+
+def plot_tradeoff(weights, max_ey, max_ephi, path: str, title: str = "") -> str:
+    """The position/attitude compromise: max |e_y| against max |e_phi| for each track weight
+    (annotated). Writes a PNG to `path`."""
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(max_ephi, max_ey, "C0o-")
+    for w, x, y in zip(weights, max_ephi, max_ey):
+        ax.annotate(f"w = {w:g}", (x, y), textcoords="offset points", xytext=(6, 4), fontsize=8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("max $|\\phi_h - \\phi_s|$ [rad] (roll mismatch)")
+    ax.set_ylabel("max $|y_h - y_s|$ [m] (lateral emulation error)")
+    ax.grid(alpha=0.3, which="both")
+    return _save(plt, fig, path, title)

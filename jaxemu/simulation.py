@@ -22,10 +22,12 @@ from .engine import ClosedLoop, rollout
 from .helicopter import Helicopter
 from .metrics import TrackingErrors, tracking_errors
 from .observers import Rollout, SaveMetrics, check_observer
-from .options import (OPTIONS, check_bool, check_dt, check_inversion, check_mode,
-                      check_positive_int, check_reference)
+from .divert import DivertLanding
+from .guidance import DivertGuidance
+from .options import (OPTIONS, as_lateral_gains, check_bool, check_dt, check_inversion,
+                      check_mode, check_options, check_positive_int, check_reference)
 from .params import Params, validate_params
-from .spacecraft import Spacecraft, spacecraft_init
+from .spacecraft import Spacecraft, spacecraft_at_rest, spacecraft_init
 from .sticklaw import StickLaw
 from .trajectory import HeldTrajectory, Trajectory
 
@@ -41,34 +43,46 @@ def n_steps_for(tf, dt: float) -> int:
     return int(np.round(np.max(np.asarray(tf, dtype=float)) / dt))
 
 
-def landing_loop(traj: Trajectory, gains: Gains, params: Params, *, model: Params | None = None,
+def landing_loop(traj, gains: Gains, params: Params, *, model: Params | None = None,
                  controller=None, disturbance=None, dt: float = OPTIONS["dt"],
                  mode: str = "paper", saturate: bool = OPTIONS["saturate"],
                  inversion: str = OPTIONS["inversion"], reference: str = OPTIONS["reference"],
-                 dh0=0.0, dphi0=0.0) -> ClosedLoop:
-    """The `ClosedLoop` of one landing along `traj` (traceable; no checks): Eq. 6 on the
-    trajectory held after its own round(tf/dt) steps unless `controller` replaces it, the
-    stick law `mode`, both plants from rest (the helicopter offset by dh0 [m], dphi0 [rad])."""
-    desired = HeldTrajectory.for_steps(traj, dt)
+                 track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
+                 lateral_gains=OPTIONS["lateral_gains"], dh0=0.0, dphi0=0.0) -> ClosedLoop:
+    """The `ClosedLoop` of one landing (traceable; no checks). Along a `Trajectory`: Eq. 6 on
+    the trajectory held after its own round(tf/dt) steps unless `controller` replaces it. A
+    `DivertLanding` (SPEC 11): the `DivertGuidance` law unless `controller` replaces it, no
+    desired trajectory, from rest at y = 0. Both plants start at rest (the helicopter offset
+    by dh0 [m], dphi0 [rad]); the stick law is `mode` with the options."""
     model = params if model is None else model
-    ctrl = TrajectoryController(desired) if controller is None else controller
-    law = StickLaw(gains, model, desired if reference == "desired" else None, mode=mode,
-                   inversion=inversion, reference=reference, saturate=saturate, dt=dt)
-    return ClosedLoop(ctrl, law, spacecraft_init(traj, params), jnp.round(traj.tf / dt),
-                      desired=desired, disturbance=NoDisturbance() if disturbance is None
-                      else disturbance, dh0=dh0, dphi0=dphi0, spacecraft=Spacecraft(dt),
-                      helicopter=Helicopter(dt), dt=dt)
+    if isinstance(traj, DivertLanding):
+        desired = None
+        ctrl = DivertGuidance(traj, dt=dt) if controller is None else controller
+        x_s0 = spacecraft_at_rest(-jnp.asarray(traj.z0), traj.phi0, params)
+    else:
+        desired = HeldTrajectory.for_steps(traj, dt)
+        ctrl = TrajectoryController(desired) if controller is None else controller
+        x_s0 = spacecraft_init(traj, params)
+    law = StickLaw(gains, model, desired if reference == "desired" else None,
+                   track_weight=track_weight, lateral=as_lateral_gains(lateral_gains),
+                   mode=mode, inversion=inversion, reference=reference, track=track,
+                   saturate=saturate, dt=dt)
+    return ClosedLoop(ctrl, law, x_s0, jnp.round(traj.tf / dt), desired=desired,
+                      disturbance=NoDisturbance() if disturbance is None else disturbance,
+                      dh0=dh0, dphi0=dphi0, spacecraft=Spacecraft(dt), helicopter=Helicopter(dt),
+                      dt=dt)
 
 
-def _simulate_one(traj, gains, params, model, controller, disturbance, key, *, dt, n, mode,
-                  saturate, inversion, reference, observer, checkpoint):
+def _simulate_one(traj, gains, params, model, controller, disturbance, key, numeric, *, dt, n,
+                  mode, saturate, inversion, reference, track, observer, checkpoint):
     loop = landing_loop(traj, gains, params, model=model, controller=controller,
                         disturbance=disturbance, dt=dt, mode=mode, saturate=saturate,
-                        inversion=inversion, reference=reference)
+                        inversion=inversion, reference=reference, track=track, **numeric)
     return rollout(loop, params, n, key=key, observer=observer, checkpoint=checkpoint)
 
 
-_STATIC = ("dt", "n", "mode", "saturate", "inversion", "reference", "observer", "checkpoint")
+_STATIC = ("dt", "n", "mode", "saturate", "inversion", "reference", "track", "observer",
+           "checkpoint")
 _simulate_jit = jax.jit(_simulate_one, static_argnames=_STATIC)
 
 
@@ -91,12 +105,15 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
              inversion: str = OPTIONS["inversion"], controller=None,
              model: Params | None = None, n_steps: int | None = None,
              checkpoint: int | None = None, reference: str = OPTIONS["reference"],
-             disturbance=None, key=None, observer=None):
+             track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
+             lateral_gains=OPTIONS["lateral_gains"], disturbance=None, key=None,
+             observer=None):
     """Fly the closed loop along `traj` (SPEC sections 2-7) and return the `Rollout`.
 
     Args:
-      traj: desired trajectory (`landing_trajectory`); a batched one is run under `vmap` and
-        gives a batched result.
+      traj: desired trajectory (`landing_trajectory`), or a `DivertLanding` (SPEC 11: the
+        built-in guidance flies it, reference="spacecraft" required); a batched one is run
+        under `vmap` and gives a batched result.
       gains: emulator `Gains` (`default_gains(mode)`); concrete non-finite gains raise.
       params: the plants' `Params`.
       dt: step [s]; the run has n = round(tf/dt) steps (SPEC section 6).
@@ -115,6 +132,10 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
       reference: what the reference sticks invert: "desired" (SPEC section 5) or "spacecraft"
         (beyond SPEC, off by default: the spacecraft's simulated state, exact derivatives by
         `jax.jvp` along the closed loop, the controller's state held over the step).
+      track: "attitude" (h, phi: SPEC 5) or "position" (h, y: beyond SPEC, SPEC 11; feedback
+        mode, reference="spacecraft", inversion="coupled"), with track_weight in [0, 1]
+        (1: position, 0: attitude) and lateral_gains (`LateralGains` or its dict; None: the
+        default) for the lateral PID.
       disturbance, key: beyond SPEC, e.g. `GustsAndNoise(...)` with a PRNG `key` (a batch
         uses `fold_in(key, i)` for trajectory i of the flattened batch).
       observer: `SaveRollout()` (default), `SaveMetrics()` (`TrackingErrors` only, memory
@@ -124,11 +145,21 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
     check_mode(mode), check_inversion(inversion), check_reference(reference)
     dt = check_dt(dt)
     check_bool("saturate", saturate)
+    check_options(dict(inversion=inversion, reference=reference, track=track,
+                       track_weight=track_weight))
+    lateral_gains = as_lateral_gains(lateral_gains)
+    if track == "position" and mode != "feedback":
+        raise ValueError('track="position" closes its loop on the helicopter: it needs '
+                         'mode="feedback"')
     controller = as_controller(controller)
     check_positive_int("n_steps", n_steps, allow_none=True)
     check_positive_int("checkpoint", checkpoint, allow_none=True)
-    if not isinstance(traj, Trajectory):
-        raise TypeError(f"traj must be a jaxemu.Trajectory, got {type(traj).__name__}")
+    if not isinstance(traj, (Trajectory, DivertLanding)):
+        raise TypeError(f"traj must be a jaxemu.Trajectory or DivertLanding, got "
+                        f"{type(traj).__name__}")
+    if isinstance(traj, DivertLanding) and reference != "spacecraft":
+        raise ValueError('a DivertLanding has no desired trajectory to invert: it needs '
+                         'reference="spacecraft"')
     if not isinstance(gains, Gains):
         raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
     check_finite(gains, "gains")
@@ -144,8 +175,10 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         if n_steps < 1:
             raise ValueError(f"traj.tf must be at least dt/2 = {dt / 2} s, got {traj.tf!r}")
     kw = dict(dt=dt, n=int(n_steps), mode=mode, saturate=bool(saturate), inversion=inversion,
-              reference=reference, observer=observer, checkpoint=checkpoint)
-    run = lambda tr, k: _simulate_jit(tr, gains, params, model, controller, disturbance, k, **kw)
+              reference=reference, track=track, observer=observer, checkpoint=checkpoint)
+    numeric = {"track_weight": track_weight, "lateral_gains": lateral_gains}
+    run = lambda tr, k: _simulate_jit(tr, gains, params, model, controller, disturbance, k,
+                                      numeric, **kw)
     shape = traj.shape
     if shape == ():
         return run(traj, key)

@@ -12,7 +12,7 @@ import jaxemu as je
 from jaxemu.scenarios import Ranges, feasible
 
 __all__ = ["Ranges", "default_ranges", "feasible", "random_batch", "grid_batch",
-           "heldout_batch", "read_cases", "as_arrays"]
+           "heldout_batch", "read_cases", "as_arrays", "divert_batch", "heldout_diverts"]
 
 
 def default_ranges(mode: str) -> Ranges:
@@ -98,3 +98,18 @@ def read_cases(path: str) -> je.Trajectory:
     except (TypeError, ValueError):
         raise ValueError(f"cases file {path!r} has a non-numeric z0/phi0/tf value") from None
     return _traj(*vals.T)
+
+
+def divert_batch(key, n: int, ranges) -> "je.DivertLanding":
+    """`n` divert landings drawn from `ranges` (`jaxemu.divert.sample_diverts`), all
+    feasible, deterministic for a given key."""
+    from jaxemu.divert import sample_diverts
+    if n < 1:
+        raise ValueError(f"batch size must be >= 1, got {n}")
+    return sample_diverts(key, np.arange(n), ranges)
+
+
+def heldout_diverts(ranges, shape=(4, 4, 3, 4)) -> "je.DivertLanding":
+    """The default held-out divert set: cell centres of a grid over `ranges`."""
+    from jaxemu.divert import divert_grid
+    return divert_grid(ranges, shape)

@@ -7,14 +7,16 @@ import math
 
 import jaxemu as je
 from jaxemu.options import check_mode, check_options, options_diff
+from jaxemu.divert import DivertRanges
 from jaxemu.stability import MarginRequirements
 
 from .batches import default_ranges
 from .loss import LossConfig
 
-__all__ = ["TuneConfig", "PROTOCOLS"]
+__all__ = ["TuneConfig", "PROTOCOLS", "SCENARIOS"]
 
 PROTOCOLS = ("joint", "paper")
+SCENARIOS = ("landing", "divert")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +33,9 @@ class TuneConfig:
     the CVaR at level `alpha` of the per-trajectory losses. margins: `MarginRequirements`
     (feedback mode only): the loss adds margin_weight times `jaxemu.stability.margin_penalty`
     of the nominal model's loops, at hover and at the heave gain cos(max |phi0|) of the most
-    rolled landing of the ranges.
+    rolled landing of the ranges. scenario: "landing" (trajectories over `ranges`) or
+    "divert" (divert landings over `divert_ranges`, SPEC 11: reference="spacecraft"). With
+    options track="position" the lateral gains (options "lateral_gains") are tuned too.
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -49,6 +53,8 @@ class TuneConfig:
     alpha: float = 0.9
     margins: MarginRequirements | None = None
     margin_weight: float = 1.0
+    scenario: str = "landing"
+    divert_ranges: DivertRanges | None = None
 
     def __post_init__(self):
         if self.robust not in (None, "mean", "cvar"):
@@ -81,11 +87,32 @@ class TuneConfig:
                              "and 'literal' the PID closes no loop through the helicopter")
         if not (isinstance(self.margin_weight, (int, float)) and self.margin_weight > 0):
             raise ValueError(f"margin_weight must be > 0, got {self.margin_weight!r}")
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+        full = {**je.OPTIONS, **self.options}
+        if self.scenario == "divert":
+            if full["reference"] != "spacecraft":
+                raise ValueError("divert landings have no desired trajectory to invert: they "
+                                 "need --reference spacecraft")
+            if self.protocol != "joint":
+                raise ValueError("divert landings tune with protocol 'joint'")
+            if self.divert_ranges is None:
+                object.__setattr__(self, "divert_ranges", DivertRanges())
+        if full["track"] == "position" and self.mode != "feedback":
+            raise ValueError("--track position needs --mode feedback")
         object.__setattr__(self, "options", options_diff(check_options(dict(self.options))))
 
     @property
     def dt(self) -> float:
         return self.options.get("dt", je.OPTIONS["dt"])
+
+    @property
+    def track(self) -> str:
+        return self.options.get("track", je.OPTIONS["track"])
+
+    @property
+    def tf_max(self) -> float:
+        return (self.divert_ranges.tf[1] if self.scenario == "divert" else self.ranges.tf[1])
 
     @property
     def height_scales(self) -> tuple:
@@ -96,6 +123,8 @@ class TuneConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["ranges"] = self.ranges.to_dict()
+        if self.divert_ranges is not None:
+            d["divert_ranges"] = self.divert_ranges.to_dict()
         return d
 
     @classmethod
@@ -105,4 +134,6 @@ class TuneConfig:
         d["loss"] = LossConfig(**d["loss"])
         if d.get("margins") is not None:
             d["margins"] = MarginRequirements(**d["margins"])
+        if d.get("divert_ranges") is not None:
+            d["divert_ranges"] = DivertRanges.from_dict(d["divert_ranges"])
         return cls(**d)

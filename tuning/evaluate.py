@@ -1,53 +1,116 @@
-"""Errors of a gains file on a set of trajectories.
+"""Errors of a gains file on a set of landings, with the rollouts written out.
 
-    python -m tuning.evaluate FILE [--cases CSV] [--json OUT]
+    python -m tuning.evaluate FILE [--cases CSV | --scenarios CSV] [--json OUT]
+                              [--save-rollouts NPZ] [--params P.json] [--float64]
 
-FILE's mode and options are honoured. CSV has columns z0,phi0,tf (one trajectory a row); the
-default is the held-out grid of FILE's training ranges (cell centres, never a training point).
+FILE's mode and options are honoured. --cases: trajectories, columns z0,phi0,tf (one a row);
+--scenarios: divert landings (SPEC 11), columns z0,tf,y1,t_div (optional phi0). Default: the
+held-out set of FILE's training scenario (cell centres, never a training point). A bad row
+exits 2 naming it and writes nothing. The JSON holds one "cases" entry per row (errors,
+diverted landings' landing_miss_y, touchdown_speed, landed) and a summary; the NPZ float
+arrays t, f1, f2, delta_coll, delta_roll, z_s, y_s, phi_s, z_h, y_h, phi_h of shape
+(cases, samples), rows in the file's order, sample k at t = k dt, the inputs one sample
+fewer, shorter cases padded at the end with NaN.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
-import math
-
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxemu as je
-
+from jaxemu.divert import DivertLanding, landing_report, read_scenarios
 from jaxemu.gainsfile import GainsFileError, read_gains_file
 from jaxemu.jsonio import write_json_atomic
 from jaxemu.options import OPTIONS
 
-from .batches import Ranges, as_arrays, default_ranges, heldout_batch, read_cases
+from .batches import Ranges, default_ranges, heldout_batch, heldout_diverts, read_cases
 
-__all__ = ["evaluate_cases", "summarise", "main"]
+__all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS"]
 
 CASE_KEYS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "max_roll_h")
+LANDING_KEYS = ("landing_miss_y", "touchdown_speed", "landed")
+NPZ_KEYS = ("t", "f1", "f2", "delta_coll", "delta_roll", "z_s", "y_s", "phi_s", "z_h", "y_h",
+            "phi_h")
 
 
-def evaluate_cases(gains: je.Gains, cases: je.Trajectory, *, mode: str, options: dict,
+def _columns(cases):
+    """The scenario columns of a batch (NumPy float64), in the CSV's names."""
+    names = (("z0", "tf", "y1", "t_div", "phi0") if isinstance(cases, DivertLanding)
+             else ("z0", "phi0", "tf"))
+    shape = cases.shape
+    return {k: np.broadcast_to(np.asarray(getattr(cases, k), float), shape).reshape(-1)
+            for k in names}
+
+
+def _take(cases, cols, sl):
+    if isinstance(cases, DivertLanding):
+        return DivertLanding(*(jnp.asarray(cols[k][sl]) for k in
+                               ("z0", "tf", "y1", "t_div", "phi0")))
+    return je.landing_trajectory(cols["z0"][sl], cols["phi0"][sl], cols["tf"][sl])
+
+
+def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
                    params: je.Params | None = None, chunk: int = 512) -> dict:
-    """Per-case errors as NumPy arrays (keys CASE_KEYS + "diverged"), in the order of `cases`."""
+    """Per-case errors as NumPy arrays (CASE_KEYS, "diverged", and LANDING_KEYS for divert
+    landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
+    scenario columns."""
     params = je.paper_params() if params is None else params
     opts = {**OPTIONS, **options}
     n = je.n_steps_for(cases.tf, opts["dt"])
+    divert = isinstance(cases, DivertLanding)
 
     @jax.jit
     def run(tr):
         e = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n,
                                            observer=je.SaveMetrics(), **opts))(tr)
-        return {**{k: getattr(e, k) for k in CASE_KEYS}, "diverged": e.diverged}
+        out = {**{k: getattr(e, k) for k in CASE_KEYS}, "diverged": e.diverged}
+        if divert:
+            rep = landing_report(e.final_spacecraft, tr)
+            out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
+                       landed=rep.landed & ~e.diverged)
+        return out
 
-    z0, phi0, tf = as_arrays(cases)
-    parts = []
-    for i in range(0, len(z0), chunk):
-        parts.append(run(je.landing_trajectory(z0[i:i + chunk], phi0[i:i + chunk],
-                                               tf[i:i + chunk])))
+    cols = _columns(cases)
+    m = len(cols["z0"])
+    parts = [run(_take(cases, cols, slice(i, i + chunk))) for i in range(0, m, chunk)]
     out = {k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in parts[0]}
-    out.update(z0=z0, phi0=phi0, tf=tf)
+    out.update(cols)
+    return out
+
+
+def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
+                   params: je.Params | None = None, chunk: int = 256) -> dict:
+    """NPZ_KEYS arrays of shape (cases, samples): states n + 1 samples, inputs n, each case
+    its own round(tf/dt) steps, padded at the end with NaN."""
+    params = je.paper_params() if params is None else params
+    opts = {**OPTIONS, **options}
+    dt = opts["dt"]
+    cols = _columns(cases)
+    own = np.round(cols["tf"] / dt).astype(int)
+    n = int(own.max())
+    m = len(own)
+    out = {k: np.full((m, n + 1), np.nan) for k in NPZ_KEYS}
+
+    @jax.jit
+    def run(tr):
+        r = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n, **opts))(tr)
+        return {k: getattr(r, k) for k in NPZ_KEYS}
+
+    for i in range(0, m, chunk):
+        got = run(_take(cases, cols, slice(i, i + chunk)))
+        for j in range(len(got["t"])):
+            c = i + j
+            for k, v in got.items():
+                v = np.asarray(v[j], float)
+                cnt = own[c] + 1 if v.shape[0] == n + 1 else own[c]
+                out[k][c, :cnt] = v[:cnt]
+    for k in ("f1", "f2", "delta_coll", "delta_roll"):
+        out[k] = out[k][:, :n]
     return out
 
 
@@ -59,49 +122,87 @@ def _num(x):
 
 def summarise(res: dict) -> dict:
     """Worst case and RMS over all cases (RMS of the per-case RMS, i.e. over all samples of
-    equally long cases), plus the count of diverged runs."""
+    equally long cases), plus the count of diverged runs (and of landed ones for diverts)."""
     ok = ~res["diverged"]
     s = {"n": int(len(res["max_ez"])), "diverged": int((~ok).sum())}
     for k in CASE_KEYS:
         v = res[k][ok] if ok.any() else res[k]
         s[k] = float(np.max(v)) if k.startswith("max") else float(np.sqrt(np.mean(v**2)))
+    if "landed" in res:
+        s["landed"] = int(np.sum(res["landed"]))
+        s["max_landing_miss_y"] = float(np.max(res["landing_miss_y"]))
+        s["max_touchdown_speed"] = float(np.max(res["touchdown_speed"]))
     return s
+
+
+def _default_cases(gf):
+    cfg = gf.get("config", {})
+    if cfg.get("scenario") == "divert":
+        from jaxemu.divert import DivertRanges
+        return heldout_diverts(DivertRanges.from_dict(cfg["divert_ranges"]))
+    ranges = Ranges.from_dict(cfg["ranges"]) if "ranges" in cfg else default_ranges(gf["mode"])
+    return heldout_batch(ranges)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.evaluate",
-                                 description="Errors of a gains file on a set of trajectories.")
+                                 description="Errors of a gains file on a set of landings.")
     ap.add_argument("file", help="gains file written by python -m tuning.tune")
-    ap.add_argument("--cases", help="CSV with columns z0,phi0,tf (default: held-out grid)")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--cases", help="CSV with columns z0,phi0,tf (default: held-out grid)")
+    src.add_argument("--scenarios", help="CSV of divert landings: z0,tf,y1,t_div[,phi0]")
     ap.add_argument("--json", dest="json_out", help="write per-case results and a summary here")
+    ap.add_argument("--save-rollouts", help="write the rollouts' arrays here (NPZ)")
+    ap.add_argument("--params", help="params file (SPEC section 12) of the plants")
     ap.add_argument("--float64", action="store_true", help="run in double precision")
     args = ap.parse_args(argv)
     if args.float64:
         jax.config.update("jax_enable_x64", True)
+    from jaxemu.paramsfile import ParamsFileError, load_params_file
     try:
         gf = read_gains_file(args.file)
-        if args.cases:
+        params = load_params_file(args.params)["params"] if args.params else je.paper_params()
+        if args.scenarios:
+            cases = read_scenarios(args.scenarios, g_s=float(params.g_s))
+        elif args.cases:
             cases = read_cases(args.cases)
         else:
-            cfg = gf.get("config", {})
-            ranges = (Ranges.from_dict(cfg["ranges"]) if "ranges" in cfg
-                      else default_ranges(gf["mode"]))
-            cases = heldout_batch(ranges)
-    except (GainsFileError, ValueError) as e:
+            cases = _default_cases(gf)
+        options = dict(gf["options"])
+        if isinstance(cases, DivertLanding) and options.get("reference") != "spacecraft":
+            raise ValueError(f"{args.file} was not made for divert landings: they need "
+                             f"reference='spacecraft' (its options: {options})")
+    except (GainsFileError, ParamsFileError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    res = evaluate_cases(gf["gains"], cases, mode=gf["mode"], options=gf["options"])
+    res = evaluate_cases(gf["gains"], cases, mode=gf["mode"], options=options, params=params)
     summ = summarise(res)
-    print(f"{args.file}: mode {gf['mode']}, options {gf['options'] or '{}'}, {summ['n']} cases")
+    print(f"{args.file}: mode {gf['mode']}, options {options or '{}'}, {summ['n']} cases")
     print("  max|e_z| {max_ez:.4g} m   rms e_z {rms_ez:.4g} m   max|e_phi| {max_ephi:.4g} rad"
           "   rms e_phi {rms_ephi:.4g} rad   max|e_y| {max_ey:.4g} m   diverged {diverged}"
           .format(**summ))
+    if "landed" in summ:
+        print("  landed {landed} of {n}   max |y_s(tf) - y1| {max_landing_miss_y:.3g} m   max "
+              "touchdown speed {max_touchdown_speed:.3g} m/s".format(**summ))
     if args.json_out:
-        cases_out = [{"z0": float(res["z0"][i]), "phi0": float(res["phi0"][i]),
-                      "tf": float(res["tf"][i]),
-                      **{k: _num(res[k][i]) for k in CASE_KEYS},
+        cols = [k for k in ("z0", "phi0", "tf", "y1", "t_div") if k in res]
+        keys = CASE_KEYS + (LANDING_KEYS if "landed" in res else ())
+        cases_out = [{**{k: float(res[k][i]) for k in cols},
+                      **{k: (bool(res[k][i]) if k == "landed" else _num(res[k][i]))
+                         for k in keys},
                       "diverged": bool(res["diverged"][i])} for i in range(summ["n"])]
         write_json_atomic(args.json_out, {"cases": cases_out, "summary": summ})
+    if args.save_rollouts:
+        import os
+        import tempfile
+        arrays = rollout_arrays(gf["gains"], cases, mode=gf["mode"], options=options,
+                                params=params)
+        d = os.path.dirname(os.path.abspath(args.save_rollouts))
+        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=d)
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, args.save_rollouts)
+        print("wrote", args.save_rollouts)
     return 0
 
 

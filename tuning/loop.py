@@ -19,21 +19,44 @@ from jaxemu.gainsfile import (GainsFileError, decode_tree, encode_tree, gains_pa
 
 from jaxemu.stability import margin_penalty
 
-from .batches import grid_batch, random_batch
+from .batches import divert_batch, grid_batch, heldout_diverts, random_batch
 from .config import TuneConfig
 from .loss import batch_loss
 from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvature_scales,
                     from_theta, guarded_step, hessian_diagonal, make_optimizer, step_size,
                     to_theta)
 
-__all__ = ["tune", "training_batch", "robust_batch"]
+__all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree"]
 
 
-def training_batch(cfg: TuneConfig) -> je.Trajectory:
+def training_batch(cfg: TuneConfig):
+    """The fixed training batch: trajectories over cfg.ranges, or divert landings."""
+    if cfg.scenario == "divert":
+        if cfg.grid:
+            k = max(2, round(cfg.batch ** (1 / 4)))
+            return heldout_diverts(cfg.divert_ranges, (k, k, k, k))
+        return divert_batch(jax.random.PRNGKey(cfg.seed), cfg.batch, cfg.divert_ranges)
     if cfg.grid:
         k = max(2, round(cfg.batch ** (1 / 3)))
         return grid_batch(cfg.ranges, (k, k, k))
     return random_batch(jax.random.PRNGKey(cfg.seed), cfg.batch, cfg.ranges)
+
+
+def start_tree(cfg: TuneConfig):
+    """What is tuned, at its start: the `Gains` (default_gains(mode)), and with
+    track="position" also the lateral gains ({"gains": ..., "lateral_gains": ...})."""
+    gains = je.default_gains(cfg.mode)
+    if cfg.track != "position":
+        return gains
+    lat = je.options.as_lateral_gains(cfg.options.get("lateral_gains"))
+    return {"gains": gains, "lateral_gains": je.LateralGains(*(float(v) for v in lat))}
+
+
+def split_tree(tree):
+    """(Gains, numeric simulate options) of a tuned tree."""
+    if isinstance(tree, je.Gains):
+        return tree, {}
+    return tree["gains"], {k: v for k, v in tree.items() if k != "gains"}
 
 
 def _stages(cfg: TuneConfig, train):
@@ -50,14 +73,16 @@ _STATIC = ("mode", "n_steps", "options", "loss", "batched", "margins", "margin_w
            "height_scales")
 
 
-def _loss(gains, batch, params, controller, *, mode, n_steps, options, loss, batched=False,
+def _loss(tree, batch, params, controller, *, mode, n_steps, options, loss, batched=False,
           margins=None, margin_weight=1.0, height_scales=(1.0,)):
-    """`params` is a (plant, model) pair when `batched` (one plant per trajectory). With
-    `margins`, the margin penalty of the nominal model's loops is added."""
+    """The loss of a tuned tree (`start_tree`). `params` is a (plant, model) pair when
+    `batched` (one plant per trajectory). With `margins`, the margin penalty of the nominal
+    model's loops is added."""
+    gains, numeric = split_tree(tree)
     plant, model = params if batched else (params, None)
     value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
                             options=dict(options), model=model, params_batched=batched,
-                            controller=controller)
+                            controller=controller, numeric=numeric)
     if margins is not None:
         nominal = model if batched else plant
         value = value + margin_weight * margin_penalty(
@@ -72,16 +97,17 @@ def _value_and_grad(theta, scales, batch, params, controller, **static):
     return jax.value_and_grad(f, has_aux=True)(theta)
 
 
-@functools.partial(jax.jit, static_argnames=_STATIC)
-def _hessian_diagonal(v0, batch, params, controller, **static):
-    f = lambda v: _loss(je.Gains(*(v[i] for i in range(8))), batch, params, controller,
-                        **static)[0]
+@functools.partial(jax.jit, static_argnames=_STATIC + ("treedef",))
+def _hessian_diagonal(v0, batch, params, controller, treedef=None, **static):
+    treedef = jax.tree_util.tree_structure(je.default_gains()) if treedef is None else treedef
+    f = lambda v: _loss(jax.tree_util.tree_unflatten(treedef, [v[i] for i in range(v.shape[0])]),
+                        batch, params, controller, **static)[0]
     return hessian_diagonal(f, v0)
 
 
 def _static(cfg: TuneConfig, batch, batched: bool = False) -> dict:
     """The compile-time part of the loss: module-level jits are reused across runs."""
-    tf_max = cfg.ranges.tf[1] if batched else batch.tf
+    tf_max = cfg.tf_max if batched else batch.tf
     return dict(mode=cfg.mode, n_steps=je.n_steps_for(tf_max, cfg.dt),
                 options=tuple(sorted(cfg.options.items())), loss=cfg.loss, batched=batched,
                 margins=cfg.margins, margin_weight=cfg.margin_weight,
@@ -96,14 +122,20 @@ def _objective(cfg: TuneConfig, batch, scales, params, controller):
 
 
 def robust_batch(cfg: TuneConfig, step: int, params):
-    """The fresh uncertain batch of `step`: trajectories from cfg.ranges and perturbed plant
-    constants (`jaxemu.ScenarioDist`'s default spreads), from fold_in(seed, step)."""
+    """The fresh uncertain batch of `step`: trajectories from cfg.ranges (or divert landings
+    from cfg.divert_ranges) and perturbed plant constants (`jaxemu.ScenarioDist`'s default
+    spreads), from fold_in(seed, step)."""
     from jaxemu.scenarios import ScenarioDist, perturbed_params, sample_scenarios
     r = cfg.ranges
     dist = ScenarioDist(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax)
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
-    traj = je.landing_trajectory(sc.z0, sc.phi0, sc.tf)
+    if cfg.scenario == "divert":
+        from jaxemu.divert import sample_diverts
+        traj = sample_diverts(jax.random.fold_in(key, 1), jnp.arange(cfg.batch),
+                              cfg.divert_ranges)
+    else:
+        traj = je.landing_trajectory(sc.z0, sc.phi0, sc.tf)
     plants = jax.vmap(lambda s: perturbed_params(params, s))(sc.scale)
     return traj, (plants, params)
 
@@ -164,12 +196,18 @@ class _Stop:
 
 def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, best_loss,
              best_theta, stage1_theta, done):
+    gains, numeric = split_tree(from_theta(best_theta, scales))
+    options = {**cfg.options, **{k: {f: float(x) for f, x in v._asdict().items()}
+                                 for k, v in numeric.items()}}
     ckpt = {"step": step, "stage": stage, "done": done, "theta": encode_tree(state.theta),
             "opt_state": encode_tree(state.opt_state), "loss": float(state.loss),
             "grad": encode_tree(state.grad), "best_loss": best_loss,
             "best_theta": encode_tree(best_theta), "scales": [float(s) for s in scales],
             "stage1_theta": None if stage1_theta is None else encode_tree(stage1_theta)}
-    return gains_payload(cfg.mode, from_theta(best_theta, scales), cfg.options,
+    extra = ({"scenario": {"kind": "divert", "ranges": cfg.divert_ranges.to_dict()}}
+             if cfg.scenario == "divert" else {"scenario": {"kind": "landing",
+                                                            "ranges": cfg.ranges.to_dict()}})
+    return gains_payload(cfg.mode, gains, options, **extra,
                          protocol=cfg.protocol, loss_history=history, config=cfg.to_dict(),
                          seed=cfg.seed, versions=versions(), rejected_steps=rejected,
                          x64=bool(jax.config.jax_enable_x64), checkpoint=ckpt)
@@ -196,7 +234,8 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
 
 def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params, controller):
     params = je.paper_params() if params is None else je.validate_params(params)
-    start = je.default_gains(cfg.mode)
+    start = start_tree(cfg)
+    treedef = jax.tree_util.tree_structure(start)
     train = training_batch(cfg)
     stages = _stages(cfg, train)
     opts = [make_optimizer(cfg.lr, cfg.steps, cfg.clip, mask) for _, _, mask, _ in stages]
@@ -212,7 +251,8 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
         st = {**_static(cfg, train), "margins": None}
         scales = curvature_scales(
             None, start, cfg.mode,
-            diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, **st))
+            diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, treedef=treedef,
+                                                **st))
     if cfg.robust:
         rvg = _robust_objective(cfg, scales, params, controller)
         current = {"step": 0}

@@ -5,6 +5,8 @@ segment.
 Per trajectory (`jaxemu.metrics`' means over its valid samples and input steps):
     mse_ez / z_scale^2 + mse_ephi / phi_scale^2 + effort * mse_stick_rate
       + saturation * mse_excess
+with track="position" the roll term is the lateral one, mse_ey / y_scale^2 (the roll mismatch
+is whatever the thrust vector needs, reported, not penalised).
 Over the batch: the mean, a soft maximum (power mean of exponent `worst_p` > 1), or the CVaR.
 """
 from __future__ import annotations
@@ -25,7 +27,7 @@ __all__ = ["LossConfig", "LossAux", "trajectory_losses", "reduce_batch", "batch_
 
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
-    """z_scale [m], phi_scale [rad]: error normalisation. effort [s^2]: weight of the time
+    """z_scale [m], phi_scale [rad], y_scale [m] (track="position"): error normalisation. effort [s^2]: weight of the time
     average of squared stick rates (rad/s)^2. saturation [1/rad^2]: weight of the time average
     of the squared stick excess beyond its limit (a differentiable measure of saturation time).
     worst_p: batch reduction, 1 = mean, > 1 = power mean (soft maximum). cvar_alpha: if > 0,
@@ -33,13 +35,14 @@ class LossConfig:
     fraction of the trajectories (at least one)."""
     z_scale: float = 1.0
     phi_scale: float = 0.01
+    y_scale: float = 1.0
     effort: float = 0.0
     saturation: float = 0.0
     worst_p: float = 1.0
     cvar_alpha: float = 0.0
 
     def __post_init__(self):
-        for f in ("z_scale", "phi_scale"):
+        for f in ("z_scale", "phi_scale", "y_scale"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"{f} must be > 0, got {getattr(self, f)}")
         for f in ("effort", "saturation"):
@@ -59,9 +62,11 @@ class LossAux(NamedTuple):
     status: Any           # (B,) jaxemu.Status codes
 
 
-def trajectory_losses(e: je.TrackingErrors, cfg: LossConfig):
+def trajectory_losses(e: je.TrackingErrors, cfg: LossConfig, track: str = "attitude"):
     """(B,) loss of each trajectory from its `TrackingErrors`."""
-    loss = e.mse_ez / cfg.z_scale**2 + e.mse_ephi / cfg.phi_scale**2
+    second = (e.mse_ey / cfg.y_scale**2 if track == "position"
+              else e.mse_ephi / cfg.phi_scale**2)
+    loss = e.mse_ez / cfg.z_scale**2 + second
     if cfg.effort:
         loss = loss + cfg.effort * e.mse_stick_rate
     if cfg.saturation:
@@ -87,14 +92,16 @@ def checkpoint_segment(n_steps: int) -> int | None:
 
 def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: LossConfig, *,
                mode: str, n_steps: int, options: dict, model: je.Params | None = None,
-               params_batched: bool = False, controller=None, checkpoint="auto"):
+               params_batched: bool = False, controller=None, checkpoint="auto",
+               numeric: dict | None = None):
     """Scalar loss of `gains` over `batch` and its `LossAux`, differentiable in gains and params.
     The batch runs under `vmap`; with `params_batched=True`, `params` carries one set per
     trajectory along the same leading axis (robust tuning over model uncertainty), while
     `model` (default: nominal `params`) stays unbatched. `controller` replaces Eq. 6 (any
     controller of `jaxemu.controller`); `checkpoint` is the rematerialisation segment
-    ("auto": `checkpoint_segment(n_steps)`)."""
-    opts = {**OPTIONS, **options}
+    ("auto": `checkpoint_segment(n_steps)`). `numeric`: numeric simulate options given as
+    traced values (track_weight, lateral_gains), e.g. while they are tuned."""
+    opts = {**OPTIONS, **options, **(numeric or {})}
     if params_batched and model is None:
         raise ValueError("params_batched=True needs an unbatched nominal model")
     seg = checkpoint_segment(n_steps) if checkpoint == "auto" else checkpoint
@@ -102,5 +109,5 @@ def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: Lo
                                     controller=controller, checkpoint=seg,
                                     observer=je.SaveMetrics(), **opts)
     e = jax.vmap(sim, in_axes=(0, 0 if params_batched else None))(batch, params)
-    per = trajectory_losses(e, cfg)
+    per = trajectory_losses(e, cfg, opts["track"])
     return reduce_batch(per, cfg), LossAux(per, e.diverged, e.max_ez, e.max_ephi, e.status)

@@ -22,7 +22,7 @@ import optax
 import jaxemu as je
 
 __all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta",
-           "from_theta", "make_optimizer", "step_size", "scale_step_size", "GuardState",
+           "from_theta", "make_optimizer", "flat", "step_size", "scale_step_size", "GuardState",
            "guarded_step", "PID_MASK", "D_MASK", "ALL_MASK", "all_finite"]
 
 #: Typical size of each gain per mode, used where the curvature gives no scale.
@@ -38,24 +38,41 @@ PID_MASK = je.Gains(*[True] * 6, False, False)
 D_MASK = je.Gains(*[False] * 6, True, True)
 
 
-def gain_scales(mode: str, start: je.Gains) -> np.ndarray:
-    fb = np.asarray(FALLBACK_SCALES[mode], float)
-    s = np.abs(np.asarray(start, float))
+def _fallback(mode: str, start):
+    """Typical sizes, leaf by leaf, of a start tree (Gains, or {"gains": Gains, ...})."""
+    if isinstance(start, je.Gains):
+        return np.asarray(FALLBACK_SCALES[mode], float)
+    parts = []
+    for k, v in start.items():
+        fb = FALLBACK_SCALES[mode] if k == "gains" else v
+        parts.append(np.asarray(jax.tree_util.tree_leaves(fb), float))
+    return np.concatenate(parts)
+
+
+def flat(tree) -> np.ndarray:
+    """The leaves of a gains tree as a float64 vector (the order of `tree_leaves`)."""
+    return np.asarray([float(x) for x in jax.tree_util.tree_leaves(tree)], float)
+
+
+def gain_scales(mode: str, start) -> np.ndarray:
+    fb = _fallback(mode, start)
+    s = np.abs(flat(start))
     return np.where(s > 0, s, fb)
 
 
 def hessian_diagonal(loss_of_gains, v0):
-    """(L(v0), diag of the Hessian) of a scalar function of a gains vector, by 8 Hessian-
+    """(L(v0), diag of the Hessian) of a scalar function of a gains vector, by Hessian-
     vector products (forward over reverse) under one vmap. Traceable (jit it outside)."""
     grad = jax.grad(loss_of_gains)
     hvp = lambda e: jnp.vdot(e, jax.jvp(grad, (v0,), (e,))[1])
     return loss_of_gains(v0), jax.vmap(hvp)(jnp.eye(v0.shape[0], dtype=v0.dtype))
 
 
-def curvature_scales(loss_of_gains, start: je.Gains, mode: str, diag_fn=None) -> np.ndarray:
-    """sqrt(L0 / |H_ii|) per gain at `start` (see the module docstring); `loss_of_gains` is a
-    scalar function of a length-8 gains vector (or pass a ready `diag_fn(v0) -> (L0, diag)`)."""
-    v0 = jnp.asarray(np.asarray(start, float), dtype=jnp.result_type(float))
+def curvature_scales(loss_of_gains, start, mode: str, diag_fn=None) -> np.ndarray:
+    """sqrt(L0 / |H_ii|) per gain (leaf of `start`, a Gains or a tree of them) at `start`
+    (see the module docstring); `loss_of_gains` is a scalar function of the flat vector of
+    the leaves (or pass a ready `diag_fn(v0) -> (L0, diag)`)."""
+    v0 = jnp.asarray(flat(start), dtype=jnp.result_type(float))
     if diag_fn is None:
         diag_fn = jax.jit(lambda v: hessian_diagonal(loss_of_gains, v))
     l0, diag = diag_fn(v0)
@@ -66,14 +83,20 @@ def curvature_scales(loss_of_gains, start: je.Gains, mode: str, diag_fn=None) ->
     return np.where(np.isfinite(w) & (w > 0), w, fb)
 
 
-def to_theta(gains: je.Gains, scales) -> je.Gains:
+def to_theta(gains, scales):
+    """gains / scales, leaf by leaf, on the tree's structure (float dtype of the run)."""
+    leaves, tdef = jax.tree_util.tree_flatten(gains)
     dt = jnp.result_type(float)
-    return je.Gains(*(jnp.asarray(float(g) / float(s), dtype=dt) for g, s in zip(gains, scales)))
+    return jax.tree_util.tree_unflatten(
+        tdef, [jnp.asarray(float(g) / float(s), dtype=dt) for g, s in zip(leaves, scales)])
 
 
-def from_theta(theta: je.Gains, scales) -> je.Gains:
-    return je.Gains(*(t * jnp.asarray(s, dtype=jnp.result_type(t)) for t, s in
-                      zip(theta, scales)))
+def from_theta(theta, scales):
+    """theta * scales, leaf by leaf (traceable; `scales` a vector aligned with the leaves)."""
+    leaves, tdef = jax.tree_util.tree_flatten(theta)
+    return jax.tree_util.tree_unflatten(
+        tdef, [t * jnp.asarray(scales[i], dtype=jnp.result_type(t))
+               for i, t in enumerate(leaves)])
 
 
 def make_optimizer(lr: float, steps: int, clip: float,
@@ -87,9 +110,9 @@ def make_optimizer(lr: float, steps: int, clip: float,
         optax.scale_by_schedule(optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.05)),
         optax.inject_hyperparams(optax.scale)(step_size=-lr),
     )
-    if mask is None or all(mask):
+    if mask is None or all(jax.tree_util.tree_leaves(mask)):
         return inner
-    labels = je.Gains(*("train" if m else "freeze" for m in mask))
+    labels = jax.tree_util.tree_map(lambda m: "train" if m else "freeze", mask)
     return optax.multi_transform({"train": inner, "freeze": optax.set_to_zero()}, labels)
 
 

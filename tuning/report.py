@@ -9,7 +9,7 @@ from jaxemu.plots import plot_rollout
 
 from jaxemu.gainsfile import decode_tree
 
-from .batches import heldout_batch
+from .batches import heldout_batch, heldout_diverts
 from .evaluate import evaluate_cases, summarise
 from .optim import from_theta
 
@@ -17,25 +17,61 @@ __all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trial
            "margins_summary", "format_margins"]
 
 
-def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None) -> dict:
+def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
+               tuned_options: dict | None = None) -> dict:
     """{"start"|"tuned": {"train"|"heldout": summary}}, the worst held-out case and the
-    largest helicopter roll on the held-out set of each gain set."""
-    held = heldout_batch(cfg.ranges, train)
+    largest helicopter roll on the held-out set of each gain set. `tuned_options`: the tuned
+    file's options (with tuned lateral gains), default cfg.options."""
+    if cfg.scenario == "divert":
+        held = heldout_diverts(cfg.divert_ranges)
+    else:
+        held = heldout_batch(cfg.ranges, train)
+    opts = {"start": cfg.options, "tuned": cfg.options if tuned_options is None
+            else tuned_options}
     out, worst, roll = {}, None, {}
     for name, g in (("start", start), ("tuned", tuned)):
         out[name] = {}
         for set_name, batch in (("train", train), ("heldout", held)):
-            res = evaluate_cases(g, batch, mode=cfg.mode, options=cfg.options, params=params)
+            res = evaluate_cases(g, batch, mode=cfg.mode, options=opts[name], params=params)
             out[name][set_name] = summarise(res)
             if set_name == "heldout":
                 roll[name] = float(np.max(res["max_roll_h"][~res["diverged"]], initial=0.0))
             if name == "tuned" and set_name == "heldout":
-                i = int(np.nanargmax(np.where(res["diverged"], np.inf, res["max_ez"])))
-                worst = {"z0": float(res["z0"][i]), "phi0": float(res["phi0"][i]),
-                         "tf": float(res["tf"][i])}
+                key = "max_ey" if cfg.track == "position" else "max_ez"
+                i = int(np.nanargmax(np.where(res["diverged"], np.inf, res[key])))
+                cols = ("z0", "tf", "y1", "t_div", "phi0") if cfg.scenario == "divert" \
+                    else ("z0", "phi0", "tf")
+                worst = {k: float(res[k][i]) for k in cols}
     out["worst_heldout"] = worst
     out["max_roll_heldout"] = roll
     return out
+
+
+def paper_trials(cfg, gains_by_name: dict, params=None) -> dict:
+    """max/RMS e_z on trials 1 and 2 for each named gain set (protocol "paper" reporting)."""
+    tr = je.landing_trajectory(np.array([je.TRIAL_1[0], je.TRIAL_2[0]]),
+                               np.array([je.TRIAL_1[1], je.TRIAL_2[1]]), np.array([10.0, 10.0]))
+    out = {}
+    for name, g in gains_by_name.items():
+        res = evaluate_cases(g, tr, mode=cfg.mode, options=cfg.options, params=params)
+        out[name] = {f"trial{i + 1}": {"max_ez": float(res["max_ez"][i]),
+                                       "rms_ez": float(res["rms_ez"][i])} for i in range(2)}
+    return out
+
+
+def format_table(ev: dict) -> str:
+    divert = "landed" in ev["tuned"]["heldout"]
+    head = (f"{'gains':>6} {'set':>8} {'n':>4} {'max|e_z| m':>11} {'rms e_z m':>10} "
+            f"{'max|e_phi| rad':>15} {'rms e_phi rad':>14} {'max|e_y| m':>11} {'diverged':>8}"
+            + (f" {'landed':>7}" if divert else ""))
+    lines = [head, "-" * len(head)]
+    for name in ("start", "tuned"):
+        for s in ("train", "heldout"):
+            r = ev[name][s]
+            lines.append(f"{name:>6} {s:>8} {r['n']:>4} {r['max_ez']:>11.4g} {r['rms_ez']:>10.4g} "
+                         f"{r['max_ephi']:>15.4g} {r['rms_ephi']:>14.4g} {r['max_ey']:>11.4g} "
+                         f"{r['diverged']:>8}" + (f" {r['landed']:>7}" if divert else ""))
+    return "\n".join(lines)
 
 
 def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=None) -> dict:
@@ -103,30 +139,6 @@ def format_margins(by_name: dict) -> str:
     return "\n".join(lines)
 
 
-def paper_trials(cfg, gains_by_name: dict, params=None) -> dict:
-    """max/RMS e_z on trials 1 and 2 for each named gain set (protocol "paper" reporting)."""
-    tr = je.landing_trajectory(np.array([je.TRIAL_1[0], je.TRIAL_2[0]]),
-                               np.array([je.TRIAL_1[1], je.TRIAL_2[1]]), np.array([10.0, 10.0]))
-    out = {}
-    for name, g in gains_by_name.items():
-        res = evaluate_cases(g, tr, mode=cfg.mode, options=cfg.options, params=params)
-        out[name] = {f"trial{i + 1}": {"max_ez": float(res["max_ez"][i]),
-                                       "rms_ez": float(res["rms_ez"][i])} for i in range(2)}
-    return out
-
-
-def format_table(ev: dict) -> str:
-    head = (f"{'gains':>6} {'set':>8} {'n':>4} {'max|e_z| m':>11} {'rms e_z m':>10} "
-            f"{'max|e_phi| rad':>15} {'rms e_phi rad':>14} {'diverged':>8}")
-    lines = [head, "-" * len(head)]
-    for name in ("start", "tuned"):
-        for s in ("train", "heldout"):
-            r = ev[name][s]
-            lines.append(f"{name:>6} {s:>8} {r['n']:>4} {r['max_ez']:>11.4g} {r['rms_ez']:>10.4g} "
-                         f"{r['max_ephi']:>15.4g} {r['rms_ephi']:>14.4g} {r['diverged']:>8}")
-    return "\n".join(lines)
-
-
 def plot_loss(history, path: str, title: str, stage_break: int | None = None) -> str:
     from jaxemu.plots import _mpl, _save
     plt = _mpl()
@@ -142,10 +154,21 @@ def plot_loss(history, path: str, title: str, stage_break: int | None = None) ->
     return _save(plt, fig, path, "")
 
 
-def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None) -> str:
+def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None,
+               options: dict | None = None) -> str:
     params = je.paper_params() if params is None else params
+    opts = dict(cfg.options if options is None else options)
+    if cfg.scenario == "divert":
+        from jaxemu.divert import DivertLanding
+        from jaxemu.plots import plot_divert
+        ld = DivertLanding(**case)
+        r = je.simulate(ld, gains, params, mode=cfg.mode, **opts)
+        e = je.tracking_errors(r)
+        title = (f"Worst held-out divert with tuned gains: z0 = {case['z0']:.0f} m, tf = "
+                 f"{case['tf']:.1f} s, y1 = {case['y1']:.1f} m at t_div = {case['t_div']:.1f} s; "
+                 f"max|e_z| {float(e.max_ez):.3g} m, max|e_y| {float(e.max_ey):.3g} m")
+        return plot_divert(r, ld, path, title)
     tr = je.landing_trajectory(case["z0"], case["phi0"], case["tf"])
-    opts = dict(cfg.options)
     r = je.simulate(tr, gains, params, mode=cfg.mode, **opts)
     e = je.tracking_errors(r)
     title = (f"Worst held-out case with tuned gains ({cfg.mode} mode): z0 = {case['z0']:.0f} m, "
@@ -158,5 +181,5 @@ def stage1_gains(payload) -> je.Gains | None:
     c = payload["checkpoint"]
     if c.get("stage1_theta") is None:
         return None
-    theta = decode_tree(c["stage1_theta"], je.Gains(*[0.0] * 8))
+    theta = decode_tree(c["stage1_theta"], je.Gains(*[0.0] * 8))     # paper protocol: Gains
     return from_theta(theta, np.asarray(c["scales"]))

@@ -63,6 +63,19 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
     ap.add_argument("--reference", choices=je.REFERENCES, default=d("desired"),
                     help="invert the desired trajectory (SPEC) or the spacecraft's motion")
     ap.add_argument("--no-saturate", action="store_true", help="no stick limits")
+    ap.add_argument("--scenario", choices=("landing", "divert"), default=d("landing"),
+                    help="train on landing trajectories or on divert landings (SPEC 11; "
+                         "needs --reference spacecraft)")
+    ap.add_argument("--track", choices=je.TRACKS, default=d("attitude"),
+                    help="what the helicopter emulates: attitude (h, phi) or position (h, y; "
+                         "tunes the lateral gains too; needs --mode feedback --reference "
+                         "spacecraft)")
+    ap.add_argument("--track-weight", type=float, default=d(1.0),
+                    help="with --track position: 1 = position, 0 = attitude")
+    ap.add_argument("--y1", type=float, nargs=2, metavar=("LO", "HI"),
+                    help="divert target range [m] (--scenario divert)")
+    ap.add_argument("--y-scale", type=float, default=d(1.0),
+                    help="loss: e_y scale [m] (--track position)")
     ap.add_argument("--z-scale", type=float, default=d(1.0), help="loss: e_z scale [m]")
     ap.add_argument("--phi-scale", type=float, default=d(0.01), help="loss: e_phi scale [rad]")
     ap.add_argument("--effort", type=float, default=d(0.0), help="loss: stick-rate weight")
@@ -92,17 +105,29 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
 
 def _config_from_args(a) -> TuneConfig:
     base = default_ranges(a.mode)
-    ranges = je.Ranges(tuple(a.z0) if a.z0 else base.z0, tuple(a.phi0) if a.phi0 else base.phi0,
-                       tuple(a.tf) if a.tf else base.tf, a.amax)
-    options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate}
-    loss = LossConfig(a.z_scale, a.phi_scale, a.effort, a.saturation, a.worst_p)
+    divert = a.scenario == "divert"
+    ranges = (base if divert else
+              je.Ranges(tuple(a.z0) if a.z0 else base.z0, tuple(a.phi0) if a.phi0 else base.phi0,
+                        tuple(a.tf) if a.tf else base.tf, a.amax))
+    droot = je.DivertRanges()
+    divert_ranges = (je.DivertRanges(z0=tuple(a.z0) if a.z0 else droot.z0,
+                                     tf=tuple(a.tf) if a.tf else droot.tf,
+                                     y1=tuple(a.y1) if a.y1 else droot.y1,
+                                     phi0=tuple(a.phi0) if a.phi0 else droot.phi0)
+                     if divert else None)
+    if a.y1 and not divert:
+        raise ValueError("--y1 sets the divert target range: it needs --scenario divert")
+    options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
+               "track": a.track, "track_weight": a.track_weight}
+    loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p)
     margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,
                                  a.min_delay_margin)
     return TuneConfig(mode=a.mode, protocol=a.protocol, steps=a.steps, lr=a.lr, clip=a.clip,
                       batch=a.batch, grid=a.grid, ranges=ranges, loss=loss, options=options,
                       seed=a.seed, checkpoint_every=a.checkpoint_every, robust=a.robust,
                       alpha=a.alpha, margins=margins if margins.any else None,
-                      margin_weight=a.margin_weight)
+                      margin_weight=a.margin_weight, scenario=a.scenario,
+                      divert_ranges=divert_ranges)
 
 
 #: What each configuration flag sets, for the --resume comparison.
@@ -123,6 +148,10 @@ _FLAG_FIELDS = {
     "max_ms": lambda c: c.margins and c.margins.max_ms,
     "min_delay_margin": lambda c: c.margins and c.margins.min_delay_margin_s,
     "margin_weight": lambda c: c.margin_weight,
+    "scenario": lambda c: c.scenario, "track": lambda c: c.track,
+    "track_weight": lambda c: c.options.get("track_weight", 1.0),
+    "y1": lambda c: c.divert_ranges and c.divert_ranges.y1,
+    "y_scale": lambda c: c.loss.y_scale,
 }
 
 
@@ -183,7 +212,7 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
     tuned = je.Gains(*(payload["gains"][k] for k in je.Gains._fields))
     start = je.default_gains(cfg.mode)
     train = training_batch(cfg)
-    ev = report.evaluation(cfg, train, start, tuned)
+    ev = report.evaluation(cfg, train, start, tuned, tuned_options=payload["options"])
     print(report.format_table(ev))
     stem = os.path.splitext(out)[0]
     extra = {"evaluation": ev}
@@ -203,7 +232,8 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
                              f"{cfg.mode} mode, protocol {cfg.protocol}, options "
                              f"{cfg.options or '{}'}",
                              cfg.steps // 2 if cfg.protocol == "paper" else None),
-            report.plot_worst(cfg, tuned, ev["worst_heldout"], stem + "_worst.png")]
+            report.plot_worst(cfg, tuned, ev["worst_heldout"], stem + "_worst.png",
+                              options=payload["options"])]
     write_json_atomic(out, {**payload, **extra})
     print("wrote " + ", ".join([out] + pngs))
     print("gains: " + ", ".join(f"{k}={v:.6g}" for k, v in payload["gains"].items()))

@@ -24,7 +24,12 @@ from ..jsonio import write_json_atomic
 from ..options import MODES
 from ..params import mars_params, paper_params
 from ..scenarios import ScenarioDist, mars_dist
-from .runner import METRICS, monte_carlo, worst
+from .runner import DIVERT_METRICS, METRICS, monte_carlo, worst
+
+
+def _params_json(params):
+    from ..paramsfile import params_to_json
+    return params_to_json(params)
 
 __all__ = ["main", "parser"]
 
@@ -44,6 +49,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", choices=("paper", "mars"), default="paper",
                     help="paper: Earth constants; mars: Mars gravity, bounded thrust, tf 25-40 s")
     ap.add_argument("--float64", action="store_true", help="run in double precision")
+    ap.add_argument("--scenario", choices=("landing", "divert"), default="landing",
+                    help="landing trajectories, or divert landings (SPEC 11) over t_div and y1 "
+                         "(jaxemu.DivertRanges; needs a gains file with reference spacecraft)")
+    ap.add_argument("--params", help="params file (SPEC section 12) of the nominal plants")
     ap.add_argument("--campaign", metavar="DIR",
                     help="chunked, resumable run in DIR (chunk files of --chunk scenarios, "
                          "default 4096)")
@@ -103,8 +112,23 @@ def main(argv=None) -> int:
             mode = a.mode or "feedback"
             gains = default_gains(mode)
         params = mars_params() if a.preset == "mars" else paper_params()
+        if a.params:
+            from ..paramsfile import load_params_file
+            params = load_params_file(a.params)["params"]
         dist = mars_dist() if a.preset == "mars" else ScenarioDist()
+        divert = None
+        if a.scenario == "divert":
+            from ..divert import DivertRanges
+            divert = DivertRanges()
+            if opts.get("reference") != "spacecraft":
+                raise ValueError("--scenario divert needs a gains file tuned with reference "
+                                 "'spacecraft' (a divert has no desired trajectory)")
     except (GainsFileError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:                                    # a params file's own error
+        if type(e).__name__ != "ParamsFileError":
+            raise
         print(f"error: {e}", file=sys.stderr)
         return 2
 
@@ -122,11 +146,12 @@ def main(argv=None) -> int:
         from .campaign import CampaignError, run_campaign
         config = {"n": a.n, "seed": a.seed, "mode": mode, "preset": a.preset,
                   "gains": dict(zip(Gains._fields, map(float, gains))), "options": opts,
-                  "dist": dist.to_dict(), "float64": bool(a.float64)}
+                  "dist": dist.to_dict(), "float64": bool(a.float64),
+                  "scenario": a.scenario, "params": a.params and _params_json(params)}
         try:
             res = run_campaign(a.campaign, config, key, a.n, gains, chunk=a.chunk or 4096,
                                process_index=rank, process_count=count, mode=mode,
-                               params=params, dist=dist, **opts)
+                               params=params, dist=dist, divert=divert, **opts)
         except CampaignError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -134,7 +159,7 @@ def main(argv=None) -> int:
             return 0
     else:
         res = monte_carlo(key, a.n, gains, mode=mode, params=params, dist=dist, chunk=a.chunk,
-                          progress=_bar, **opts)
+                          progress=_bar, divert=divert, **opts)
     s, info = res.summary, res.info
     if campaign:
         print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
@@ -149,16 +174,18 @@ def main(argv=None) -> int:
               f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")
     print(f"{'metric':>20} {'mean':>10} {'std':>10} {'p50':>10} {'p90':>10} {'p99':>10} "
           f"{'max':>10}")
-    for k in METRICS:
-        if s[k] is None:
+    for k in METRICS + DIVERT_METRICS:
+        if s.get(k) is None:
             continue
         print(f"{k:>20} " + " ".join(f"{s[k][q]:>10.4g}" for q in ("mean", "std", "p50", "p90",
                                                                   "p99", "max")))
     c = s["count"]
     print(f"diverged {c['diverged']}; max|e_z| within 0.1 m: {c['within_0.1m']}, 1 m: "
-          f"{c['within_1m']}, 5 m: {c['within_5m']} of {c['n']}")
+          f"{c['within_1m']}, 5 m: {c['within_5m']} of {c['n']}"
+          + (f"; landed {c['landed']}" if "landed" in c else ""))
     if a.json_out:
-        out = {"summary": s, "worst": worst(res), "info": info, "preset": a.preset,
+        out = {"summary": s, "worst": worst(res, by="max_ey" if divert else "max_ez"),
+               "info": info, "preset": a.preset, "scenario": a.scenario,
                "seed": a.seed, "gains": dict(zip(Gains._fields, map(float, gains))),
                "options": opts, "dist": dist.to_dict()}
         write_json_atomic(a.json_out, out)

@@ -25,7 +25,8 @@ from ..disturbance import GustsAndNoise
 from ..emulator import Gains
 from ..engine import rollout
 from ..observers import SaveMetrics
-from ..options import OPTIONS, check_mode, check_options, check_positive_int
+from ..divert import landing_report, sample_diverts
+from ..options import OPTIONS, check_mode, check_options, check_positive_int, split_options
 from ..params import Params, paper_params, validate_params
 from ..scenarios import UNCERTAIN, ScenarioDist, perturbed_params, sample_scenarios
 from ..simulation import landing_loop
@@ -44,28 +45,52 @@ def gusts_of(dist: ScenarioDist, dt: float) -> GustsAndNoise:
                          dt=dt)
 
 
-def _run_scenario(sc, gains, params, model, controller, dist, *, n, mode, options):
-    opts = {**OPTIONS, **dict(options)}
-    traj = landing_trajectory(sc.z0, sc.phi0, sc.tf)
+#: What divert landings add (SPEC 11's landing at tf).
+DIVERT_METRICS = ("landing_miss_y", "touchdown_speed")
+
+
+def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, *, n, mode,
+                  options):
+    opts = {**OPTIONS, **dict(options), **numeric}
+    traj = landing_trajectory(sc.z0, sc.phi0, sc.tf) if landing is None else landing
     plant = perturbed_params(params, sc.scale)
     loop = landing_loop(traj, gains, plant, model=model, controller=controller,
                         disturbance=gusts_of(dist, opts["dt"]), mode=mode, dh0=sc.dh0,
                         dphi0=sc.dphi0, **opts)
     e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics(dt=opts["dt"]))
-    return {k: getattr(e, k) for k in METRICS + ("diverged", "status", "first_failure")}
+    out = {k: getattr(e, k) for k in METRICS + ("diverged", "status", "first_failure")}
+    if landing is not None:
+        rep = landing_report(e.final_spacecraft, landing)
+        out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
+                   landed=rep.landed & ~e.diverged)
+    return out
 
 
-def run_scenarios(key, index, gains, params, dist, controller=None, *, n, mode, options):
-    """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard)."""
+def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None,
+                  divert=None, *, n, mode, options):
+    """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard). With
+    `divert` (`DivertRanges`), each scenario is a divert landing drawn from it (from
+    fold_in(fold_in(key, DIVERT_STREAM), i)), with dist's spreads, offsets and gusts."""
+    numeric = {} if numeric is None else numeric
     sc = sample_scenarios(key, index, dist)
-    m = jax.vmap(lambda s: _run_scenario(s, gains, params, params, controller, dist, n=n,
-                                         mode=mode, options=options))(sc)
-    inp = {"z0": sc.z0, "phi0": sc.phi0, "tf": sc.tf, "dh0": sc.dh0, "dphi0": sc.dphi0,
-           **{u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)}}
+    if divert is None:
+        landings = None
+        inp = {"z0": sc.z0, "phi0": sc.phi0, "tf": sc.tf}
+    else:
+        landings = sample_diverts(jax.random.fold_in(key, DIVERT_STREAM), index, divert,
+                                  params.g_s)
+        inp = {k: getattr(landings, k) for k in ("z0", "tf", "y1", "t_div", "phi0")}
+    one = lambda s, ld: _run_scenario(s, ld, gains, params, params, controller, dist, numeric,
+                                      n=n, mode=mode, options=options)
+    m = jax.vmap(one)(sc, landings)
+    inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0,
+                **{u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)}})
     return m, inp
 
 
-_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "mode", "options"))
+#: The sub-stream of divert geometries (scenario i: fold_in(fold_in(key, DIVERT_STREAM), i)).
+DIVERT_STREAM = 0x44495654
+_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "mode", "options", "divert"))
 
 
 class MonteCarloResult(NamedTuple):
@@ -77,10 +102,11 @@ class MonteCarloResult(NamedTuple):
 
 def summarise_metrics(metrics: dict) -> dict:
     """{metric: {mean, std, p50, p90, p99, max}} over the runs that did not diverge, the counts
-    of diverged runs and of runs with max|e_z| within 0.1 / 1 / 5 m."""
+    of diverged runs and of runs with max|e_z| within 0.1 / 1 / 5 m (and of landed ones,
+    for divert landings)."""
     ok = ~metrics["diverged"]
     out = {}
-    for k in METRICS:
+    for k in METRICS + tuple(m for m in DIVERT_METRICS if m in metrics):
         v = np.asarray(metrics[k], float)[ok]
         out[k] = ({"mean": float(v.mean()), "std": float(v.std()),
                    **{f"p{q}": float(np.percentile(v, q)) for q in (50, 90, 99)},
@@ -88,21 +114,26 @@ def summarise_metrics(metrics: dict) -> dict:
     mez = np.where(ok, metrics["max_ez"], np.inf)
     out["count"] = {"n": int(len(ok)), "diverged": int((~ok).sum()),
                     **{f"within_{w}m": int((mez <= w).sum()) for w in (0.1, 1, 5)}}
+    if "landed" in metrics:
+        out["count"]["landed"] = int(np.sum(metrics["landed"]))
     return out
 
 
 def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 params: Params | None = None, dist: ScenarioDist | None = None,
                 chunk: int | None = None, progress=None, first: int = 0, controller=None,
-                warmup: bool = True,
+                warmup: bool = True, divert=None,
                 dt: float = OPTIONS["dt"], saturate: bool = OPTIONS["saturate"],
                 inversion: str = OPTIONS["inversion"],
-                reference: str = OPTIONS["reference"]) -> MonteCarloResult:
+                reference: str = OPTIONS["reference"], track: str = OPTIONS["track"],
+                track_weight=OPTIONS["track_weight"],
+                lateral_gains=OPTIONS["lateral_gains"]) -> MonteCarloResult:
     """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
     summary.
 
-    `dt`, `saturate`, `inversion`, `reference` are `simulate`'s options (a gains file's
-    "options" pass straight through); `controller` replaces Eq. 6 as in `simulate`. `chunk`
+    `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains` are
+    `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
+    `DivertRanges` to draw divert landings from (SPEC 11) instead of trajectories; `controller` replaces Eq. 6 as in `simulate`. `chunk`
     scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
     axis; `progress(done, n)` is called after each chunk. `first` lets several processes
     (hosts) share one global stream: process i runs `first = i * n` and the union equals one
@@ -117,12 +148,16 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
         raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
     check_finite(gains, "gains")
     check_mode(mode)
-    options = dict(dt=dt, saturate=saturate, inversion=inversion, reference=reference)
+    options = dict(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
+                   track=track, track_weight=track_weight, lateral_gains=lateral_gains)
     check_options(options)
+    static_opts, numeric = split_options(options)
+    if divert is not None and reference != "spacecraft":
+        raise ValueError('divert landings need reference="spacecraft"')
     controller = as_controller(controller)
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist() if dist is None else dist).check()
-    steps = int(round(dist.tf[1] / dt))
+    steps = int(round((dist.tf[1] if divert is None else divert.tf[1]) / dt))
     devices = jax.local_devices()
     nd = len(devices)
     chunk = int(min(n, 8192) if chunk is None else chunk)
@@ -130,7 +165,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     # code whose results can differ from the vectorised code in the last bits
     chunk = max(-(-chunk // nd), 2) * nd
     sharding = NamedSharding(Mesh(np.array(devices), ("scenarios",)), PartitionSpec("scenarios"))
-    static = dict(n=steps, mode=mode, options=tuple(sorted(options.items())))
+    static = dict(n=steps, mode=mode, options=static_opts)
 
     # The scenario axis of each chunk is a global array sharded over a Mesh of the local
     # devices (NamedSharding). Each device runs the same single-device program on its own
@@ -144,15 +179,15 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     # of a NamedSharding array and a plain device_put array are different jit cache keys)
     if warmup:
         warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
-        jax.block_until_ready([local(key, sh.data, gains, params, dist, controller)
-                               for sh in warm.addressable_shards])
+        jax.block_until_ready([local(key, sh.data, gains, params, dist, controller, numeric,
+                                     divert=divert) for sh in warm.addressable_shards])
     t_compile = time.perf_counter() - t0
     parts_m, parts_i = [], []
     t0 = time.perf_counter()
     for start in range(0, n, chunk):
         idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
                              sharding)
-        outs = [local(key, sh.data, gains, params, dist, controller)
+        outs = [local(key, sh.data, gains, params, dist, controller, numeric, divert=divert)
                 for sh in idx.addressable_shards]
         glue = lambda *leaves: jax.make_array_from_single_device_arrays(
             (chunk,), sharding, list(leaves))
@@ -167,17 +202,22 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     inputs = {k: np.concatenate([p[k] for p in parts_i]) for k in parts_i[0]}
     info = {"n": int(n), "first": int(first), "steps": steps, "devices": nd, "chunk": chunk,
             "seconds": seconds, "compile_seconds": t_compile,
-            "trajectory_steps_per_second": n * steps / seconds, "mode": mode, **options}
+            "trajectory_steps_per_second": n * steps / seconds, "mode": mode,
+            "scenario": "landing" if divert is None else "divert",
+            **{k: v for k, v in options.items() if k != "lateral_gains"}}
     return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
 
 
-def worst(result: MonteCarloResult, k: int = 10) -> list:
+def worst(result: MonteCarloResult, k: int = 10, by: str = "max_ez") -> list:
     """Sampled inputs and metrics of the k scenarios with the largest max|e_z| (diverged
     first)."""
     m = result.metrics
-    order = np.argsort(-np.where(m["diverged"], np.inf, m["max_ez"]), kind="stable")[:k]
+    order = np.argsort(-np.where(m["diverged"], np.inf, m[by]), kind="stable")[:k]
     return [{"index": int(i), **{n: float(v[i]) for n, v in result.inputs.items()},
-             "max_ez": _num(m["max_ez"][i]), "diverged": bool(m["diverged"][i])} for i in order]
+             "max_ez": _num(m["max_ez"][i]),
+             **({by: _num(m[by][i])} if by != "max_ez" else {}),
+             **({"landed": bool(m["landed"][i])} if "landed" in m else {}),
+             "diverged": bool(m["diverged"][i])} for i in order]
 
 
 def _num(x):
