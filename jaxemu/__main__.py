@@ -1,4 +1,5 @@
-"""Command line: `python -m jaxemu reproduce [--out DIR] [--float64] [--inversion I]`.
+"""Command line: `python -m jaxemu reproduce [--out DIR] [--float64] [--inversion I]
+[--params P.json]`.
 
 Runs the paper's trials 1 (Eq. 13, 14) and 2 (Eq. 17) in all three stick laws with the default
 gains, prints the error table and writes Figure 4/5-style PNGs.
@@ -14,11 +15,11 @@ HEADER = ("mode", "trial", "max|e_z| m", "rms e_z m", "max|e_phi| rad", "rms e_p
           "max|e_y| m", "max|z_s-z_d| m", "rms z_s-z_d m", "diverged")
 
 
-def reproduce(out: str, inversion: str = "linear") -> list[dict]:
+def reproduce(out: str, inversion: str = "linear", params=None) -> list[dict]:
     import jaxemu as je
     from jaxemu.plots import plot_rollout
 
-    params = je.paper_params()
+    params = je.paper_params() if params is None else params
     rows = []
     for mode in je.MODES:
         for trial in (1, 2):
@@ -53,11 +54,20 @@ def main(argv=None) -> int:
     rp.add_argument("--inversion", choices=("linear", "coupled"), default="linear",
                     help="reference-stick inversion (default: linear, the paper's)")
     rp.add_argument("--float64", action="store_true", help="run in double precision")
+    rp.add_argument("--params", help="params file (SPEC section 12) of the helicopter model")
     args = ap.parse_args(argv)
     if args.float64:
         import jax
         jax.config.update("jax_enable_x64", True)
-    rows = reproduce(args.out, args.inversion)
+    params = None
+    if args.params:
+        from jaxemu.paramsfile import ParamsFileError, load_params_file
+        try:
+            params = load_params_file(args.params)["params"]
+        except ParamsFileError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    rows = reproduce(args.out, args.inversion, params)
     print(format_table(rows))
     print(f"\nfigures: {os.path.abspath(args.out)}/trial{{1,2}}_{{paper,literal,feedback}}.png")
     return 0

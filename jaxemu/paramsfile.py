@@ -18,7 +18,8 @@ import numpy as np
 from .jsonio import json_number, write_json_atomic
 from .params import FIELDS, Params, validate_params
 
-__all__ = ["ParamsFileError", "load_params_file", "write_params_file", "params_to_json"]
+__all__ = ["ParamsFileError", "load_params_file", "write_params_file", "params_to_json",
+           "params_from_json", "payload_to_json"]
 
 
 class ParamsFileError(ValueError):
@@ -27,6 +28,20 @@ class ParamsFileError(ValueError):
 
 def params_to_json(p: Params) -> dict:
     return {f: json_number(getattr(p, f)) for f in FIELDS}
+
+
+def params_from_json(d: dict) -> Params:
+    """Inverse of `params_to_json` (validated)."""
+    return validate_params(Params(**{k: float(v) for k, v in d.items()}))
+
+
+def payload_to_json(pf: dict) -> dict:
+    """A loaded params file back in its JSON form (params as numbers, "inf" strings)."""
+    out = {k: v for k, v in pf.items() if k != "params"}
+    out["params"] = params_to_json(pf["params"])
+    if "correlation" in out and out["correlation"] is not None:
+        out["correlation"] = np.asarray(out["correlation"], float).tolist()
+    return out
 
 
 def write_params_file(path: str, params: Params, **extra) -> dict:

@@ -265,3 +265,33 @@ def plot_tradeoff(weights, max_ey, max_ephi, path: str, title: str = "") -> str:
     ax.set_ylabel("max $|y_h - y_s|$ [m] (lateral emulation error)")
     ax.grid(alpha=0.3, which="both")
     return _save(plt, fig, path, title)
+
+
+def plot_identification(predictions: list, path: str, title: str = "") -> str:
+    """The identification fit: for each log (up to 3, one column) z, phi and y measured
+    (dots) and modelled (line), each with its residual below. Writes a PNG to `path`."""
+    plt = _mpl()
+    preds = predictions[:3]
+    fig, ax = plt.subplots(6, len(preds), figsize=(5.5 * len(preds), 13), sharex="col",
+                           squeeze=False)
+    rows = (("z", "z [m]"), ("phi", "$\\phi$ [rad]"), ("y", "y [m]"))
+    for j, p in enumerate(preds):
+        t = np.asarray(p["t"])
+        for i, (k, label) in enumerate(rows):
+            a, b = ax[2 * i, j], ax[2 * i + 1, j]
+            a.plot(t, p[k], ".", ms=1.5, color="C7", label="measured")
+            a.plot(t, p[k + "_model"], "C0-", lw=1, label="model")
+            a.set_ylabel(label)
+            r = np.asarray(p[k]) - np.asarray(p[k + "_model"])
+            ok = np.isfinite(r)
+            b.plot(t[ok], r[ok], "C3.", ms=1.2)
+            b.set_ylabel("residual")
+            rms = float(np.sqrt(np.mean(r[ok] ** 2))) if ok.any() else float("nan")
+            b.set_title(f"RMS {rms:.3g}", loc="right", fontsize=8)
+            for x in (a, b):
+                x.grid(alpha=0.3)
+            if i == 0:
+                a.set_title(p.get("name", f"log {j + 1}"), fontsize=10)
+                a.legend(fontsize=8, markerscale=5)
+        ax[-1, j].set_xlabel("time [s]")
+    return _save(plt, fig, path, title)

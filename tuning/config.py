@@ -36,6 +36,10 @@ class TuneConfig:
     rolled landing of the ranges. scenario: "landing" (trajectories over `ranges`) or
     "divert" (divert landings over `divert_ranges`, SPEC 11: reference="spacecraft"). With
     options track="position" the lateral gains (options "lateral_gains") are tuned too.
+    model: a params file's content (SPEC 12: "params", and "free", "std", "correlation" of an
+    identification), the plants and the emulator's model (default: paper_params()); spread:
+    "uniform" (ScenarioDist's relative spreads) or "identified" (plants drawn from the model's
+    identified covariance) for --robust.
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -55,6 +59,8 @@ class TuneConfig:
     margin_weight: float = 1.0
     scenario: str = "landing"
     divert_ranges: DivertRanges | None = None
+    model: dict | None = None
+    spread: str = "uniform"
 
     def __post_init__(self):
         if self.robust not in (None, "mean", "cvar"):
@@ -100,11 +106,27 @@ class TuneConfig:
                 object.__setattr__(self, "divert_ranges", DivertRanges())
         if full["track"] == "position" and self.mode != "feedback":
             raise ValueError("--track position needs --mode feedback")
+        if self.spread not in ("uniform", "identified"):
+            raise ValueError(f"spread must be 'uniform' or 'identified', got {self.spread!r}")
+        if self.spread == "identified" and not (self.model and self.model.get("std")):
+            raise ValueError("--spread identified needs --params FILE with an identified "
+                             "spread (std, correlation)")
         object.__setattr__(self, "options", options_diff(check_options(dict(self.options))))
 
     @property
     def dt(self) -> float:
         return self.options.get("dt", je.OPTIONS["dt"])
+
+    def params(self):
+        """The plants' (and the emulator's) Params of this run."""
+        if self.model is None:
+            return je.paper_params()
+        from jaxemu.paramsfile import params_from_json
+        return params_from_json(self.model["params"])
+
+    def identified_spread(self):
+        from jaxemu.spread import spread_from_file
+        return spread_from_file({**self.model, "params": self.params()})
 
     @property
     def track(self) -> str:

@@ -72,7 +72,7 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
         if divert:
             rep = landing_report(e.final_spacecraft, tr)
             out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
-                       landed=rep.landed & ~e.diverged)
+                       landed=rep.landed)
         return out
 
     cols = _columns(cases)

@@ -136,7 +136,13 @@ def robust_batch(cfg: TuneConfig, step: int, params):
                               cfg.divert_ranges)
     else:
         traj = je.landing_trajectory(sc.z0, sc.phi0, sc.tf)
-    plants = jax.vmap(lambda s: perturbed_params(params, s))(sc.scale)
+    if cfg.spread == "identified":
+        spread = cfg.identified_spread()
+        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(key, 2), i))(
+            jnp.arange(cfg.batch))
+        plants = jax.vmap(lambda k: spread.draw(k, params))(keys)
+    else:
+        plants = jax.vmap(lambda s: perturbed_params(params, s))(sc.scale)
     return traj, (plants, params)
 
 
@@ -221,7 +227,7 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
     stop_after: stop after this many steps of this call (leaving a checkpoint), as an
     interruption would. wrap_value_and_grad: a function wrapping the jitted value-and-grad (for
     tests that plant a failure). params: the plants' (and the emulator's) constants (default
-    `paper_params()`). controller: replaces Eq. 6 in every training rollout (any controller of
+    cfg.params(): the config's model, else `paper_params()`). controller: replaces Eq. 6 in every training rollout (any controller of
     `jaxemu.controller`; not stored in the file: pass it again on resume). Returns the final
     payload. Ctrl-C or SIGTERM during the steps writes a checkpoint and raises
     KeyboardInterrupt; before the first step nothing is written.
@@ -233,7 +239,7 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
 
 
 def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params, controller):
-    params = je.paper_params() if params is None else je.validate_params(params)
+    params = cfg.params() if params is None else je.validate_params(params)
     start = start_tree(cfg)
     treedef = jax.tree_util.tree_structure(start)
     train = training_batch(cfg)

@@ -96,6 +96,11 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="feedback loops: delay margin at least this [s]")
     ap.add_argument("--margin-weight", type=float, default=d(1.0),
                     help="weight of the margin penalty in the loss")
+    ap.add_argument("--params", help="params file (SPEC 12) of the helicopter model (plants and "
+                                     "the emulator's model)")
+    ap.add_argument("--spread", choices=("uniform", "identified"), default=d("uniform"),
+                    help="--robust plants: uniform relative spreads, or drawn from --params' "
+                         "identified covariance")
     ap.add_argument("--checkpoint-every", type=int, default=d(25),
                     help="steps between checkpoints")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -122,12 +127,18 @@ def _config_from_args(a) -> TuneConfig:
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p)
     margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,
                                  a.min_delay_margin)
+    model = None
+    if a.params:
+        from jaxemu.paramsfile import load_params_file, payload_to_json
+        pf = load_params_file(a.params)
+        model = {k: v for k, v in payload_to_json(pf).items()
+                 if k in ("params", "free", "std", "correlation")}
     return TuneConfig(mode=a.mode, protocol=a.protocol, steps=a.steps, lr=a.lr, clip=a.clip,
                       batch=a.batch, grid=a.grid, ranges=ranges, loss=loss, options=options,
                       seed=a.seed, checkpoint_every=a.checkpoint_every, robust=a.robust,
                       alpha=a.alpha, margins=margins if margins.any else None,
                       margin_weight=a.margin_weight, scenario=a.scenario,
-                      divert_ranges=divert_ranges)
+                      divert_ranges=divert_ranges, model=model, spread=a.spread)
 
 
 #: What each configuration flag sets, for the --resume comparison.
@@ -151,7 +162,8 @@ _FLAG_FIELDS = {
     "scenario": lambda c: c.scenario, "track": lambda c: c.track,
     "track_weight": lambda c: c.options.get("track_weight", 1.0),
     "y1": lambda c: c.divert_ranges and c.divert_ranges.y1,
-    "y_scale": lambda c: c.loss.y_scale,
+    "y_scale": lambda c: c.loss.y_scale, "spread": lambda c: c.spread,
+    "params": lambda c: c.model and c.model["params"],
 }
 
 
@@ -187,7 +199,7 @@ def main(argv=None) -> int:
                                  + ". Drop them, or start a new run with another --out")
         else:
             cfg = _config_from_args(a)
-    except (GainsFileError, ValueError, TypeError, KeyError) as e:
+    except (GainsFileError, ValueError, TypeError, KeyError) as e:   # ParamsFileError too
         print(f"error: {e}", file=sys.stderr)
         return 2
     robust = f", robust {cfg.robust}" + (f" alpha {cfg.alpha}" if cfg.robust == "cvar" else "")
@@ -212,7 +224,9 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
     tuned = je.Gains(*(payload["gains"][k] for k in je.Gains._fields))
     start = je.default_gains(cfg.mode)
     train = training_batch(cfg)
-    ev = report.evaluation(cfg, train, start, tuned, tuned_options=payload["options"])
+    params = cfg.params()
+    ev = report.evaluation(cfg, train, start, tuned, tuned_options=payload["options"],
+                           params=params)
     print(report.format_table(ev))
     stem = os.path.splitext(out)[0]
     extra = {"evaluation": ev}
@@ -224,7 +238,7 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
             print(f"{name:>14}: trial 1 max|e_z| {t['trial1']['max_ez']:.3g} m, trial 2 max|e_z| "
                   f"{t['trial2']['max_ez']:.3g} m (rms {t['trial2']['rms_ez']:.3g} m)")
     if cfg.mode == "feedback":
-        mg = {name: report.margins_summary(cfg, g, ev["max_roll_heldout"].get(name))
+        mg = {name: report.margins_summary(cfg, g, ev["max_roll_heldout"].get(name), params)
               for name, g in (("start", start), ("tuned", tuned))}
         extra["margins"] = mg
         print(report.format_margins(mg))
@@ -233,7 +247,7 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
                              f"{cfg.options or '{}'}",
                              cfg.steps // 2 if cfg.protocol == "paper" else None),
             report.plot_worst(cfg, tuned, ev["worst_heldout"], stem + "_worst.png",
-                              options=payload["options"])]
+                              params=params, options=payload["options"])]
     write_json_atomic(out, {**payload, **extra})
     print("wrote " + ", ".join([out] + pngs))
     print("gains: " + ", ".join(f"{k}={v:.6g}" for k, v in payload["gains"].items()))

@@ -53,6 +53,9 @@ def parser() -> argparse.ArgumentParser:
                     help="landing trajectories, or divert landings (SPEC 11) over t_div and y1 "
                          "(jaxemu.DivertRanges; needs a gains file with reference spacecraft)")
     ap.add_argument("--params", help="params file (SPEC section 12) of the nominal plants")
+    ap.add_argument("--spread", choices=("uniform", "identified"), default="uniform",
+                    help="plants: the default uniform relative spreads, or drawn from the "
+                         "params file's identified mean and covariance")
     ap.add_argument("--campaign", metavar="DIR",
                     help="chunked, resumable run in DIR (chunk files of --chunk scenarios, "
                          "default 4096)")
@@ -112,9 +115,16 @@ def main(argv=None) -> int:
             mode = a.mode or "feedback"
             gains = default_gains(mode)
         params = mars_params() if a.preset == "mars" else paper_params()
+        spread = None
         if a.params:
             from ..paramsfile import load_params_file
-            params = load_params_file(a.params)["params"]
+            pf = load_params_file(a.params)
+            params = pf["params"]
+            if a.spread == "identified":
+                from ..spread import spread_from_file
+                spread = spread_from_file(pf)
+        elif a.spread == "identified":
+            raise ValueError("--spread identified needs --params FILE (an identified model)")
         dist = mars_dist() if a.preset == "mars" else ScenarioDist()
         divert = None
         if a.scenario == "divert":
@@ -123,12 +133,7 @@ def main(argv=None) -> int:
             if opts.get("reference") != "spacecraft":
                 raise ValueError("--scenario divert needs a gains file tuned with reference "
                                  "'spacecraft' (a divert has no desired trajectory)")
-    except (GainsFileError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except Exception as e:                                    # a params file's own error
-        if type(e).__name__ != "ParamsFileError":
-            raise
+    except (GainsFileError, ValueError) as e:               # ParamsFileError is a ValueError
         print(f"error: {e}", file=sys.stderr)
         return 2
 
@@ -147,11 +152,12 @@ def main(argv=None) -> int:
         config = {"n": a.n, "seed": a.seed, "mode": mode, "preset": a.preset,
                   "gains": dict(zip(Gains._fields, map(float, gains))), "options": opts,
                   "dist": dist.to_dict(), "float64": bool(a.float64),
-                  "scenario": a.scenario, "params": a.params and _params_json(params)}
+                  "scenario": a.scenario, "params": a.params and _params_json(params),
+                  "spread": a.spread}
         try:
             res = run_campaign(a.campaign, config, key, a.n, gains, chunk=a.chunk or 4096,
                                process_index=rank, process_count=count, mode=mode,
-                               params=params, dist=dist, divert=divert, **opts)
+                               params=params, dist=dist, divert=divert, spread=spread, **opts)
         except CampaignError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -159,7 +165,7 @@ def main(argv=None) -> int:
             return 0
     else:
         res = monte_carlo(key, a.n, gains, mode=mode, params=params, dist=dist, chunk=a.chunk,
-                          progress=_bar, divert=divert, **opts)
+                          progress=_bar, divert=divert, spread=spread, **opts)
     s, info = res.summary, res.info
     if campaign:
         print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "

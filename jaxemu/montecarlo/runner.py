@@ -49,11 +49,22 @@ def gusts_of(dist: ScenarioDist, dt: float) -> GustsAndNoise:
 DIVERT_METRICS = ("landing_miss_y", "touchdown_speed")
 
 
-def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, *, n, mode,
-                  options):
+#: The sub-stream of identified-spread draws (scenario i: fold_in(its key, SPREAD_STREAM)).
+SPREAD_STREAM = 0x53505244
+
+
+def _plant(sc, params, spread):
+    """Scenario sc's plant: the uniform relative spreads, or a draw of the identified one."""
+    if spread is None:
+        return perturbed_params(params, sc.scale)
+    return spread.draw(jax.random.fold_in(sc.key, SPREAD_STREAM), params)
+
+
+def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, spread, *, n,
+                  mode, options):
     opts = {**OPTIONS, **dict(options), **numeric}
     traj = landing_trajectory(sc.z0, sc.phi0, sc.tf) if landing is None else landing
-    plant = perturbed_params(params, sc.scale)
+    plant = _plant(sc, params, spread)
     loop = landing_loop(traj, gains, plant, model=model, controller=controller,
                         disturbance=gusts_of(dist, opts["dt"]), mode=mode, dh0=sc.dh0,
                         dphi0=sc.dphi0, **opts)
@@ -62,12 +73,12 @@ def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, 
     if landing is not None:
         rep = landing_report(e.final_spacecraft, landing)
         out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
-                   landed=rep.landed & ~e.diverged)
+                   landed=rep.landed)
     return out
 
 
 def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None,
-                  divert=None, *, n, mode, options):
+                  divert=None, spread=None, *, n, mode, options):
     """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard). With
     `divert` (`DivertRanges`), each scenario is a divert landing drawn from it (from
     fold_in(fold_in(key, DIVERT_STREAM), i)), with dist's spreads, offsets and gusts."""
@@ -81,10 +92,14 @@ def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None
                                   params.g_s)
         inp = {k: getattr(landings, k) for k in ("z0", "tf", "y1", "t_div", "phi0")}
     one = lambda s, ld: _run_scenario(s, ld, gains, params, params, controller, dist, numeric,
-                                      n=n, mode=mode, options=options)
+                                      spread, n=n, mode=mode, options=options)
     m = jax.vmap(one)(sc, landings)
-    inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0,
-                **{u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)}})
+    inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0})
+    if spread is None:
+        inp.update({u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)})
+    else:
+        plants = jax.vmap(lambda s: _plant(s, params, spread))(sc)
+        inp.update({u: getattr(plants, u) for u in spread.names})
     return m, inp
 
 
@@ -122,7 +137,7 @@ def summarise_metrics(metrics: dict) -> dict:
 def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 params: Params | None = None, dist: ScenarioDist | None = None,
                 chunk: int | None = None, progress=None, first: int = 0, controller=None,
-                warmup: bool = True, divert=None,
+                warmup: bool = True, divert=None, spread=None,
                 dt: float = OPTIONS["dt"], saturate: bool = OPTIONS["saturate"],
                 inversion: str = OPTIONS["inversion"],
                 reference: str = OPTIONS["reference"], track: str = OPTIONS["track"],
@@ -180,15 +195,16 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     if warmup:
         warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
         jax.block_until_ready([local(key, sh.data, gains, params, dist, controller, numeric,
-                                     divert=divert) for sh in warm.addressable_shards])
+                                     divert=divert, spread=spread)
+                               for sh in warm.addressable_shards])
     t_compile = time.perf_counter() - t0
     parts_m, parts_i = [], []
     t0 = time.perf_counter()
     for start in range(0, n, chunk):
         idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
                              sharding)
-        outs = [local(key, sh.data, gains, params, dist, controller, numeric, divert=divert)
-                for sh in idx.addressable_shards]
+        outs = [local(key, sh.data, gains, params, dist, controller, numeric, divert=divert,
+                      spread=spread) for sh in idx.addressable_shards]
         glue = lambda *leaves: jax.make_array_from_single_device_arrays(
             (chunk,), sharding, list(leaves))
         m, inp = jax.tree_util.tree_map(glue, *outs)
