@@ -70,7 +70,7 @@ def main(argv=None) -> int:
         print(json.dumps(one(H, a.batch, block, run)))
         return 0
     if a.smoke:
-        a.horizons, a.batch = [50, 200], 4
+        a.horizons, a.batch = [200], 4
     rows = []
     env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
     for H in a.horizons:

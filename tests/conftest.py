@@ -1,8 +1,20 @@
+import os
+import tempfile
+
 import jax
 import numpy as np
 import pytest
 
 import jaxemu as je
+
+# One persistent XLA compilation cache per test run, shared by the xdist workers and the CLI
+# subprocesses the tests start (many tests compile the same programs; the run id keeps runs
+# apart, so a run never reuses an earlier run's programs).
+_run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
+_cache = os.path.join(tempfile.gettempdir(), f"jaxemu-test-xla-cache-{_run}")
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+jax.config.update("jax_compilation_cache_dir", _cache)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 @pytest.fixture

@@ -39,7 +39,7 @@ def test_a_file_written_before_the_schema_version_is_read(tmp_path):
     ({"schema_version": 3, "gains": GAINS, "mode": "paper"}, "schema_version 3"),
     ({"gains": {**GAINS, "k_yaw": 1.0}, "mode": "paper"}, "unknown gains"),
     ({"gains": {**GAINS, "d": float("inf")}, "mode": "paper"}, "gain d must be a finite"),
-    ({"gains": GAINS, "mode": "paper", "options": {"track": 1}}, "unknown simulate option"),
+    ({"gains": GAINS, "mode": "paper", "options": {"yaw_mode": 1}}, "unknown simulate option"),
     ({"gains": GAINS, "mode": "paper", "options": {"dt": True}}, "dt must be a positive"),
 ])
 def test_bad_files_are_refused_naming_the_problem(tmp_path, content, match):
