@@ -20,7 +20,7 @@ from .helicopter import (HelicopterState, Sticks, Wind, HelicopterInput, Helicop
                          transfer_functions)
 from .controller import (TrajectoryController, FunctionController, trajectory_controller,
                          as_controller, closed_loop_field, LoopPoint)
-from .disturbance import NoDisturbance, GustsAndNoise, DisturbanceSample
+from .disturbance import NoDisturbance, GustsAndNoise, DisturbanceSample, PlantDrift
 from .emulator import (Gains, default_gains, emulator_scalings, EmulatorState, EmulatorInput,
                        EmulatorOutput, PIDState, emulator_init, emulator_step)
 from .inversion import (reference_sticks, theta_reference, field_reference_sticks,
@@ -30,7 +30,7 @@ from .metrics import TrackingErrors, Status, status_name, tracking_errors, DIVER
 from .observers import Rollout, SaveRollout, SaveMetrics, SaveEvery, StepRecord
 from .engine import ClosedLoop, LoopState, rollout
 from .simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
-from .scenarios import Ranges, feasible, ScenarioDist, mars_dist
+from .scenarios import Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
 from .divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
                      sample_diverts, landing_report, read_scenarios)
 from .guidance import DivertGuidance
@@ -38,5 +38,6 @@ from .options import TRACKS, LateralGains, DEFAULT_LATERAL
 from .linear import LinearModel, linearize
 from .stability import loop_margins, MarginRequirements
 from .montecarlo import MonteCarloResult, monte_carlo, summarise_metrics
+from .adaptation import ADAPTS, AdaptGains, DEFAULT_ADAPT
 
 __version__ = "0.2.0"

@@ -110,6 +110,7 @@ class EmulatorOutput(NamedTuple):
     excess: Any       # |command - applied| summed over both sticks [rad] (0 when not clipped)
     coll_ref: Any = None   # the reference sticks it was given [rad]
     roll_ref: Any = None
+    estimate_bound: Any = None   # an adaptation estimate is held at its bound (adapt)
 
 
 def emulator_init(like=0.0) -> EmulatorState:

@@ -2,7 +2,8 @@
 
     controller -> thruster limits -> stick law (references, Eq. 10-16, PID) -> both plants
 
-with the disturbance feeding gusts and sensor noise, and an observer deciding what is kept
+with the disturbance feeding gusts, sensor noise and (`PlantDrift`) the helicopter's drifting
+constants, and an observer deciding what is kept
 (`jaxemu.observers`). `ClosedLoop` is a pytree: its numbers are leaves and its structure
 (components' configuration, dt) is static, so new numbers never recompile.
 
@@ -13,6 +14,7 @@ over [t_k, t_k + dt] with their inputs held, and every component's state is upda
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax
@@ -108,7 +110,11 @@ class ClosedLoop:
         sticks = Sticks(out.coll, out.roll)
         u_h = sticks if d is None else HelicopterInput(sticks, d.wind)
         x_s1, _ = self.spacecraft.step(x_s, (f1, f2), params)
-        x_h1, _ = self.helicopter.step(x_h, u_h, params)
+        p_h = params
+        if d is not None and d.plant_scale is not None:      # a drifting helicopter
+            p_h = dataclasses.replace(params, c_atm=params.c_atm * d.plant_scale[0],
+                                      k_nl=params.k_nl * d.plant_scale[1])
+        x_h1, _ = self.helicopter.step(x_h, u_h, p_h)
         h_d, phi_d = self.desired_at(t, x_s)
         rec = StepRecord(k, t, x_s, x_h, f1, f2, out, h_d, phi_d, self.valid_state(k),
                          self.valid_input(k))
@@ -156,7 +162,8 @@ def rollout(loop: ClosedLoop, params: Params, n: int, *, key=None, observer=None
         state1, rec = loop.step(state, k, params)
         eo = rec.sticks
         code = step_status(rec.x_s, rec.x_h, rec.valid,
-                           (rec.f1, rec.f2, eo.coll, eo.roll, eo.excess), rec.valid_input)
+                           (rec.f1, rec.f2, eo.coll, eo.roll, eo.excess), rec.valid_input,
+                           eo.estimate_bound)
         return (state1, status_update(status, code, k), observer.update(acc, rec), k + 1), rec
 
     def quiet(c, length):

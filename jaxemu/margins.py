@@ -26,12 +26,15 @@ KEYS = ("gain_margin_db", "phase_margin_deg", "disk_alpha", "disk_gain_range",
         "ms", "stable")
 
 
-def margins_report(gains, params, dt: float = 0.01) -> dict:
-    """{loop: loop_margins dict} for both loops, unstable loops' margins set to None."""
-    from .stability import LOOPS, loop_margins
+def margins_report(gains, params, dt: float = 0.01, options: dict | None = None) -> dict:
+    """{loop: loop_margins dict} for both loops, unstable loops' margins set to None. With a
+    gains file's `options` of adapt != "none", the loops include the adaptation
+    (`jaxemu.composed`)."""
+    from .composed import margins_with_options
+    from .stability import LOOPS
     out = {}
     for loop in LOOPS:
-        m = loop_margins(gains, loop, params, dt=dt)
+        m = margins_with_options(gains, loop, params, options=options, dt=dt)
         if not m["stable"]:
             m = {**{k: None for k in KEYS}, "stable": False,
                  "closed_loop_poles": m["closed_loop_poles"]}
@@ -112,8 +115,11 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     dt = gf["options"].get("dt", 0.01)
-    report = margins_report(gf["gains"], params, dt)
-    print(f"{a.gains}: feedback loops at hover (dt = {dt} s)")
+    report = margins_report(gf["gains"], params, dt, options=gf["options"])
+    adapt = gf["options"].get("adapt", "none")
+    print(f"{a.gains}: feedback loops at hover (dt = {dt} s)"
+          + (f", with the {adapt!r} adaptation in the loop (converged at hover)"
+             if adapt != "none" else ""))
     print(format_table(report))
     out = {**to_json(report)}
     if a.along:

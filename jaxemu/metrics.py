@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 __all__ = ["TrackingErrors", "Status", "DIVERGE_POSITION", "DIVERGE_ROLL", "status_name",
+           "failed",
            "state_terms", "step_status", "StatusAcc", "status_init", "status_update",
            "MetricsAcc", "metrics_init", "accumulate_state", "accumulate_input",
            "metrics_finish", "tracking_errors"]
@@ -40,6 +41,8 @@ class Status(enum.IntEnum):
     NON_FINITE = 1        # a state, thrust or stick command is NaN or +-inf
     POSITION_BOUND = 2    # |z| or |y| of either craft > DIVERGE_POSITION
     ROLL_BOUND = 3        # |phi| of either craft > DIVERGE_ROLL
+    ESTIMATE_BOUND = 4    # an adaptation estimate held at its projection bound (adapt): a
+                          # warning, not a failure (`failed`); a later failure replaces it
 
 
 def status_name(code) -> str:
@@ -69,7 +72,7 @@ class TrackingErrors(NamedTuple):
     final_spacecraft: Any   # the spacecraft's state at the last valid sample (t = tf)
     status: Any             # Status code (int32)
     first_failure: Any      # first failing step (state sample index), -1 if none
-    diverged: Any           # status != OK
+    diverged: Any           # a failure status (metrics.failed: not OK, not ESTIMATE_BOUND)
 
 
 _TERMS = ("ez", "ephi", "ey", "guidance", "roll_h")
@@ -85,9 +88,10 @@ def _rate_sq(s, s_prev, dt):
     return ((s - s_prev) / dt) ** 2
 
 
-def step_status(x_s, x_h, valid, inputs=(), valid_input=False):
+def step_status(x_s, x_h, valid, inputs=(), valid_input=False, estimate_bound=None):
     """Status code of one step: the state sample (if `valid`) and the commands formed from it
-    (thrusts, sticks, stick excess; if `valid_input`). Non-finite wins over the bounds."""
+    (thrusts, sticks, stick excess; if `valid_input`), and the adaptation's bound flag.
+    Non-finite wins over the position bound, over the roll bound, over the estimate bound."""
     fin = jnp.all(jnp.stack([jnp.isfinite(a) for a in (*x_s, *x_h)]), axis=0)
     if inputs:
         fin_in = jnp.all(jnp.stack([jnp.isfinite(a) for a in inputs]), axis=0)
@@ -98,6 +102,9 @@ def step_status(x_s, x_h, valid, inputs=(), valid_input=False):
     code = jnp.where(~fin, int(Status.NON_FINITE),
                      jnp.where(pos > DIVERGE_POSITION, int(Status.POSITION_BOUND),
                                jnp.where(roll > DIVERGE_ROLL, int(Status.ROLL_BOUND), 0)))
+    if estimate_bound is not None:
+        code = jnp.where((code == 0) & estimate_bound & valid_input,
+                         int(Status.ESTIMATE_BOUND), code)
     return jnp.where(valid, code, 0).astype(jnp.int32)       # valid_input implies valid
 
 
@@ -110,8 +117,16 @@ def status_init() -> StatusAcc:
     return StatusAcc(jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
 
 
+def failed(code):
+    """A status code that is a failure (diverged): every code but OK and ESTIMATE_BOUND (an
+    estimate held at its projection bound is reported, the rollout itself is sound)."""
+    return (code != 0) & (code != int(Status.ESTIMATE_BOUND))
+
+
 def status_update(acc: StatusAcc, code, k) -> StatusAcc:
-    new = (acc.code == 0) & (code != 0)
+    """The first failure's code and step; an ESTIMATE_BOUND is kept only until a failure."""
+    bound = int(Status.ESTIMATE_BOUND)
+    new = ((acc.code == 0) & (code != 0)) | ((acc.code == bound) & failed(code))
     return StatusAcc(jnp.where(new, code, acc.code), jnp.where(new, k, acc.first).astype(jnp.int32))
 
 
@@ -171,7 +186,7 @@ def metrics_finish(acc: MetricsAcc, status: StatusAcc) -> TrackingErrors:
         acc.max["ey"], jnp.sqrt(mse["ey"]), acc.max["guidance"], jnp.sqrt(mse["guidance"]),
         mse["ez"], mse["ephi"], mse["ey"], acc.rate_sq / ni, acc.excess_sq / ni,
         acc.n_sat.astype(dtype) / ni, acc.min_thrust, acc.max["roll_h"], acc.last_x_s,
-        status.code, status.first, status.code != 0)
+        status.code, status.first, failed(status.code))
 
 
 def tracking_errors(rollout) -> TrackingErrors:
@@ -199,4 +214,4 @@ def tracking_errors(rollout) -> TrackingErrors:
         jnp.sqrt(mse["ey"]), mx["guidance"], jnp.sqrt(mse["guidance"]), mse["ez"], mse["ephi"],
         mse["ey"], mean_in(rate), mean_in(r.stick_excess**2),
         jnp.sum(mi & r.saturated, axis=-1) / ni, min_thrust, mx["roll_h"], final, r.status,
-        r.first_failure, r.status != 0)
+        r.first_failure, failed(r.status))

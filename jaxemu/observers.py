@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from .components import component, static
 from .emulator import EmulatorOutput
 from .helicopter import HelicopterState
-from .metrics import (MetricsAcc, StatusAcc, accumulate_input, accumulate_state,
+from .metrics import (MetricsAcc, StatusAcc, failed, accumulate_input, accumulate_state,
                       metrics_finish, metrics_init)
 from .options import check_positive_int
 from .spacecraft import SpacecraftState
@@ -78,7 +78,7 @@ class Rollout(NamedTuple):
     saturated: Any          # a stick was clipped at this step (n samples)
     stick_excess: Any       # |command - applied| of both sticks [rad] (n), for soft penalties
     valid: Any              # state sample belongs to this trajectory's own [0, tf] (n + 1)
-    diverged: Any           # status != OK
+    diverged: Any           # a failure status (metrics.failed: not OK, not ESTIMATE_BOUND)
     spacecraft: SpacecraftState  # full states (n + 1 samples)
     helicopter: HelicopterState
     valid_input: Any = None      # input step k acts inside [0, tf]: k + 1 <= round(tf/dt) (n)
@@ -114,7 +114,7 @@ def _to_rollout(ys, final: FinalSample | None, status: StatusAcc, loop, every: i
         delta_collref=eo.coll_ref, delta_rollref=eo.roll_ref,
         delta_coll_newref=eo.coll_newref, delta_roll_newref=eo.roll_newref,
         delta_coll_emu=eo.coll_emu, delta_roll_emu=eo.roll_emu, saturated=eo.saturated,
-        stick_excess=eo.excess, valid=loop.valid_state(k_st), diverged=status.code != 0,
+        stick_excess=eo.excess, valid=loop.valid_state(k_st), diverged=failed(status.code),
         spacecraft=x_s, helicopter=x_h, valid_input=loop.valid_input(k_in),
         status=status.code, first_failure=status.first)
 

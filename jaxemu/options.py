@@ -30,13 +30,15 @@ REFERENCES = ("desired", "spacecraft")
 #: (h, y; its roll is whatever its thrust vector needs).
 TRACKS = ("attitude", "position")
 
-#: `jaxemu.simulate` keywords a gains file's "options" may hold, with their defaults. The
-#: first five are structure (static); track_weight and lateral_gains are numbers (leaves:
-#: changing them never recompiles). lateral_gains None means `DEFAULT_LATERAL`.
+#: `jaxemu.simulate` keywords a gains file's "options" may hold, with their defaults.
+#: STATIC_OPTIONS are structure (static); NUMERIC_OPTIONS are numbers (leaves: changing them
+#: never recompiles). lateral_gains / adapt_gains None mean their defaults
+#: (`DEFAULT_LATERAL`, `jaxemu.adaptation.DEFAULT_ADAPT`); adapt_gains may be a partial dict.
 OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired",
-           "track": "attitude", "track_weight": 1.0, "lateral_gains": None}
-STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track")
-NUMERIC_OPTIONS = ("track_weight", "lateral_gains")
+           "track": "attitude", "track_weight": 1.0, "lateral_gains": None, "adapt": "none",
+           "adapt_gains": None}
+STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track", "adapt")
+NUMERIC_OPTIONS = ("track_weight", "lateral_gains", "adapt_gains")
 
 
 class LateralGains(NamedTuple):
@@ -116,8 +118,10 @@ def split_options(options: dict):
     filled in: the first is hashable (a jit static argument), the second a pytree."""
     full = {**OPTIONS, **options}
     static = tuple(sorted((k, full[k]) for k in STATIC_OPTIONS))
+    from .adaptation import as_adapt_gains
     numeric = {"track_weight": full["track_weight"],
-               "lateral_gains": as_lateral_gains(full["lateral_gains"])}
+               "lateral_gains": as_lateral_gains(full["lateral_gains"]),
+               "adapt_gains": as_adapt_gains(full["adapt_gains"])}
     return static, numeric
 
 
@@ -158,6 +162,9 @@ def check_options(options: dict) -> dict:
     check_track(full["track"])
     check_track_weight(full["track_weight"])
     as_lateral_gains(full["lateral_gains"])
+    from .adaptation import ADAPTS, as_adapt_gains
+    _one_of("adapt", full["adapt"], ADAPTS)
+    as_adapt_gains(full["adapt_gains"])
     if full["track"] == "position" and (full["reference"] != "spacecraft"
                                         or full["inversion"] != "coupled"):
         raise ValueError('track="position" inverts the spacecraft\'s simulated motion through '
@@ -173,6 +180,8 @@ def options_diff(options: dict) -> dict:
     for k, v in options.items():
         if k == "lateral_gains" and v is not None:
             v = {f: float(x) for f, x in as_lateral_gains(v)._asdict().items()}
+        if k == "adapt_gains" and v is not None and not isinstance(v, dict):
+            v = {f: float(x) for f, x in v._asdict().items()}
         if OPTIONS.get(k) != v:
             out[k] = v
     return out

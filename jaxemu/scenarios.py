@@ -17,7 +17,7 @@ import numpy as np
 from .params import Params
 
 __all__ = ["Ranges", "feasible", "z0_floor", "ScenarioDist", "mars_dist", "Scenario",
-           "sample_scenarios", "perturbed_params", "UNCERTAIN"]
+           "sample_scenarios", "perturbed_params", "UNCERTAIN", "DriftRanges"]
 
 #: Plant constants perturbed by Monte-Carlo, as relative uniform spreads.
 UNCERTAIN = ("c_atm", "m_h", "z_w", "k12", "k13", "act_a0")
@@ -186,3 +186,25 @@ def perturbed_params(params: Params, scale) -> Params:
     """`params` with each UNCERTAIN constant multiplied by `scale[i]` (traceable)."""
     return dataclasses.replace(params, **{n: getattr(params, n) * scale[i]
                                           for i, n in enumerate(UNCERTAIN)})
+
+
+@dataclasses.dataclass(frozen=True)
+class DriftRanges:
+    """Monte-Carlo `--drift` (beyond SPEC): each scenario's helicopter drifts during the landing
+    (`jaxemu.disturbance.PlantDrift`, a ramp over the landing's tf) with
+    c_atm_drift ~ U(-c_atm, c_atm) and thrust_sag ~ U(0, sag), drawn from the scenario's key
+    (sub-stream `jaxemu.montecarlo.runner.DRIFT_STREAM`). c_atm, sag [-]: relative."""
+    c_atm: float = 0.05
+    sag: float = 0.05
+
+    def check(self) -> "DriftRanges":
+        import math
+        for name in ("c_atm", "sag"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or not 0 <= v < 1:
+                raise ValueError(f"drift.{name} must be a number in [0, 1), got {v!r}")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)

@@ -24,6 +24,7 @@ from .metrics import TrackingErrors, tracking_errors
 from .observers import Rollout, SaveMetrics, check_observer
 from .divert import DivertLanding
 from .guidance import DivertGuidance
+from .adaptation import as_adapt_gains
 from .options import (OPTIONS, as_lateral_gains, check_bool, check_dt, check_inversion,
                       check_mode, check_options, check_positive_int, check_reference)
 from .params import Params, validate_params
@@ -48,7 +49,8 @@ def landing_loop(traj, gains: Gains, params: Params, *, model: Params | None = N
                  mode: str = "paper", saturate: bool = OPTIONS["saturate"],
                  inversion: str = OPTIONS["inversion"], reference: str = OPTIONS["reference"],
                  track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
-                 lateral_gains=OPTIONS["lateral_gains"], dh0=0.0, dphi0=0.0) -> ClosedLoop:
+                 lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
+                 adapt_gains=OPTIONS["adapt_gains"], dh0=0.0, dphi0=0.0) -> ClosedLoop:
     """The `ClosedLoop` of one landing (traceable; no checks). Along a `Trajectory`: Eq. 6 on
     the trajectory held after its own round(tf/dt) steps unless `controller` replaces it. A
     `DivertLanding` (SPEC 11): the `DivertGuidance` law unless `controller` replaces it, no
@@ -65,8 +67,8 @@ def landing_loop(traj, gains: Gains, params: Params, *, model: Params | None = N
         x_s0 = spacecraft_init(traj, params)
     law = StickLaw(gains, model, desired if reference == "desired" else None,
                    track_weight=track_weight, lateral=as_lateral_gains(lateral_gains),
-                   mode=mode, inversion=inversion, reference=reference, track=track,
-                   saturate=saturate, dt=dt)
+                   adapt_gains=as_adapt_gains(adapt_gains), mode=mode, inversion=inversion,
+                   reference=reference, track=track, adapt=adapt, saturate=saturate, dt=dt)
     return ClosedLoop(ctrl, law, x_s0, jnp.round(traj.tf / dt), desired=desired,
                       disturbance=NoDisturbance() if disturbance is None else disturbance,
                       dh0=dh0, dphi0=dphi0, spacecraft=Spacecraft(dt), helicopter=Helicopter(dt),
@@ -74,15 +76,16 @@ def landing_loop(traj, gains: Gains, params: Params, *, model: Params | None = N
 
 
 def _simulate_one(traj, gains, params, model, controller, disturbance, key, numeric, *, dt, n,
-                  mode, saturate, inversion, reference, track, observer, checkpoint):
+                  mode, saturate, inversion, reference, track, adapt, observer, checkpoint):
     loop = landing_loop(traj, gains, params, model=model, controller=controller,
                         disturbance=disturbance, dt=dt, mode=mode, saturate=saturate,
-                        inversion=inversion, reference=reference, track=track, **numeric)
+                        inversion=inversion, reference=reference, track=track, adapt=adapt,
+                        **numeric)
     return rollout(loop, params, n, key=key, observer=observer, checkpoint=checkpoint)
 
 
-_STATIC = ("dt", "n", "mode", "saturate", "inversion", "reference", "track", "observer",
-           "checkpoint")
+_STATIC = ("dt", "n", "mode", "saturate", "inversion", "reference", "track", "adapt",
+           "observer", "checkpoint")
 _simulate_jit = jax.jit(_simulate_one, static_argnames=_STATIC)
 
 
@@ -106,7 +109,8 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
              model: Params | None = None, n_steps: int | None = None,
              checkpoint: int | None = None, reference: str = OPTIONS["reference"],
              track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
-             lateral_gains=OPTIONS["lateral_gains"], disturbance=None, key=None,
+             lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
+             adapt_gains=OPTIONS["adapt_gains"], disturbance=None, key=None,
              observer=None):
     """Fly the closed loop along `traj` (SPEC sections 2-7) and return the `Rollout`.
 
@@ -136,6 +140,8 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         mode, reference="spacecraft", inversion="coupled"), with track_weight in [0, 1]
         (1: position, 0: attitude) and lateral_gains (`LateralGains` or its dict; None: the
         default) for the lateral PID.
+      adapt: "none" | "disturbance" | "parameters" (beyond SPEC: `jaxemu.adaptation`), with
+        adapt_gains (`AdaptGains` or a dict of some of its fields; None: the defaults).
       disturbance, key: beyond SPEC, e.g. `GustsAndNoise(...)` with a PRNG `key` (a batch
         uses `fold_in(key, i)` for trajectory i of the flattened batch).
       observer: `SaveRollout()` (default), `SaveMetrics()` (`TrackingErrors` only, memory
@@ -146,8 +152,9 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
     dt = check_dt(dt)
     check_bool("saturate", saturate)
     check_options(dict(inversion=inversion, reference=reference, track=track,
-                       track_weight=track_weight))
+                       track_weight=track_weight, adapt=adapt))
     lateral_gains = as_lateral_gains(lateral_gains)
+    adapt_gains = as_adapt_gains(adapt_gains)
     if track == "position" and mode != "feedback":
         raise ValueError('track="position" closes its loop on the helicopter: it needs '
                          'mode="feedback"')
@@ -175,8 +182,10 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         if n_steps < 1:
             raise ValueError(f"traj.tf must be at least dt/2 = {dt / 2} s, got {traj.tf!r}")
     kw = dict(dt=dt, n=int(n_steps), mode=mode, saturate=bool(saturate), inversion=inversion,
-              reference=reference, track=track, observer=observer, checkpoint=checkpoint)
-    numeric = {"track_weight": track_weight, "lateral_gains": lateral_gains}
+              reference=reference, track=track, adapt=adapt, observer=observer,
+              checkpoint=checkpoint)
+    numeric = {"track_weight": track_weight, "lateral_gains": lateral_gains,
+               "adapt_gains": adapt_gains}
     run = lambda tr, k: _simulate_jit(tr, gains, params, model, controller, disturbance, k,
                                       numeric, **kw)
     shape = traj.shape

@@ -246,6 +246,13 @@ def grid_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, o
     w = jnp.asarray(frequency_grid(dt) if omega is None else omega)
     plant = loop_plant(loop, params, dt=dt, x_h=x_h, sticks=sticks)
     L = loop_response(gains, loop, params, w, dt=dt, plant=plant)
+    rho = spectral_radius(closed_loop_matrix(gains, loop, params, dt=dt, plant=plant))
+    return _margins_from_response(L, w, rho, soft)
+
+
+def _margins_from_response(L, w, rho, soft: float = 1e-3) -> GridMargins:
+    """GridMargins of a loop's frequency response L on the grid w and its closed loop's
+    spectral radius rho."""
     logmag = jnp.log(jnp.abs(L))
     phase = jnp.unwrap(jnp.angle(L))
     # phase crossovers: Im L changes sign with Re L < 0
@@ -264,7 +271,6 @@ def grid_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, o
     dm = jnp.where(jnp.any(m_gc), jnp.radians(pm_sel) / wgc_sel, jnp.inf)
     logS = -jnp.log(jnp.abs(1.0 + L))
     ms = jnp.exp(soft * jax.scipy.special.logsumexp(logS / soft))    # >= max, smooth
-    rho = spectral_radius(closed_loop_matrix(gains, loop, params, dt=dt, plant=plant))
     return GridMargins(gm_db, pm_sel, dm, wgc_sel, ms, rho)
 
 
@@ -312,18 +318,26 @@ def _relu2(x, scale):
 
 def margin_penalty(gains: Gains, params: Params, req: MarginRequirements, *,
                    dt: float = 0.01, omega=None, margin: float = 0.02,
-                   height_scales=(1.0,)):
+                   height_scales=(1.0,), options: dict | None = None):
     """Differentiable penalty: zero when every bound of `req` holds with a relative `margin`
     to spare in both loops (and the closed loops are stable), else the sum of squared
     scaled violations (1 dB, 5 deg, 10 % of Ms, 5 ms). `height_scales` multiplies the height
     loop's gain: along a rollout the helicopter's heave gain is cos(phi) times its hover value
     (the only change of either loop's linearisation), so (1, cos(phi_max)) holds the bounds
-    over a landing's roll range too."""
+    over a landing's roll range too. With options adapt != "none", the loops are the composed
+    step's (`jaxemu.composed`: the PID with the adaptation; the heave-gain scale then acts on
+    the PID's gains only, an approximation for the adaptation's own path)."""
     total = 0.0
+    composed = options is not None and options.get("adapt", "none") != "none"
     for loop in LOOPS:
         for s in (height_scales if loop == "height" else (1.0,)):
-            gm = grid_margins(gains if s == 1.0 else _scaled(gains, loop, s), loop, params,
-                              dt=dt, omega=omega)
+            g = gains if s == 1.0 else _scaled(gains, loop, s)
+            if composed:
+                from .composed import composed_grid_margins
+                gm = composed_grid_margins(g, loop, params, options=options, dt=dt,
+                                           omega=omega)
+            else:
+                gm = grid_margins(g, loop, params, dt=dt, omega=omega)
             total = total + _relu2(gm.spectral_radius - (1.0 - 1e-4), 1e-3)
             if req.min_gain_margin_db is not None:
                 total = total + _relu2(req.min_gain_margin_db * (1 + margin)

@@ -25,6 +25,7 @@ from typing import Any, Callable, NamedTuple
 import jax.numpy as jnp
 
 from .components import check_finite, component, static
+from .adaptation import DEFAULT_ADAPT, AdaptGains, adapt_init, adapt_record, adapt_step
 from .emulator import (EmulatorInput, EmulatorState, Gains, PIDState, _pid, emulator_init,
                        emulator_step)
 from .helicopter import HelicopterState
@@ -41,6 +42,7 @@ __all__ = ["StickLaw", "StickLawInput", "StickLawState"]
 class StickLawState(NamedTuple):
     emulator: EmulatorState     # double integral and the two PIDs of Eq. 11/12
     lateral: Any = ()           # the lateral PID (track="position")
+    adapt: Any = ()             # observers / estimator (adapt != "none")
 
 
 class StickLawInput(NamedTuple):
@@ -66,10 +68,12 @@ class StickLaw:
     desired: Any = None
     track_weight: Any = 1.0
     lateral: LateralGains = DEFAULT_LATERAL
+    adapt_gains: AdaptGains = DEFAULT_ADAPT
     mode: str = static("paper")
     inversion: str = static("linear")
     reference: str = static("desired")
     track: str = static("attitude")
+    adapt: str = static("none")
     saturate: bool = static(True)
     dt: float = static(0.01)
 
@@ -93,31 +97,42 @@ class StickLaw:
 
     def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> StickLawState:
         emu = emulator_init(x_s0.h)
-        return StickLawState(emu, emu.coll if self.track == "position" else ())
+        ad = adapt_init(x_h0, self.model, self.adapt_gains) if self.adapt != "none" else ()
+        return StickLawState(emu, emu.coll if self.track == "position" else (), ad)
 
-    def reference_sticks(self, inp: StickLawInput):
+    def reference_sticks(self, inp: StickLawInput, model: Params | None = None):
         """(delta_collref, delta_rollref) at t_k (SPEC section 5, or beyond SPEC along the
-        spacecraft's simulated motion)."""
+        spacecraft's simulated motion), inverting `model` (default: the law's own)."""
+        model = self.model if model is None else model
         if self.reference == "spacecraft":
             point = inp.x_s if inp.point is None else inp.point
-            return field_reference_sticks(point, inp.t, inp.field, self.model, self.inversion)
-        return reference_sticks(self.desired, inp.t, self.model, self.inversion)
+            return field_reference_sticks(point, inp.t, inp.field, model, self.inversion)
+        return reference_sticks(self.desired, inp.t, model, self.inversion)
 
     def step(self, state: StickLawState, inp: StickLawInput, params: Params):
         d2z = spacecraft_acceleration_z(inp.x_s, inp.f1, inp.f2, params)       # Eq. 15
-        lateral, target = state.lateral, None
+        lateral, target, ad, model = state.lateral, None, state.adapt, self.model
+        corr = (0.0, 0.0)
+        if self.adapt != "none":
+            ad, corr, model = adapt_step(ad, self.adapt, self.adapt_gains, self.model,
+                                         inp.x_h.h, inp.x_h.phi, self.dt)
         if self.track == "position":
             point = inp.x_s if inp.point is None else inp.point
             coll_ref, roll_ref, phi_t = position_reference_sticks(
-                point, inp.t, inp.field, self.model, self.track_weight)
+                point, inp.t, inp.field, model, self.track_weight)
             g = self.lateral
-            corr, lateral = _pid(state.lateral, inp.x_s.y - inp.x_h.y, g.k_y, g.kd_y, g.ki_y,
-                                 self.dt)
-            target = phi_t + self.track_weight * corr / self.model.g_h
+            lat, lateral = _pid(state.lateral, inp.x_s.y - inp.x_h.y, g.k_y, g.kd_y, g.ki_y,
+                                self.dt)
+            target = phi_t + self.track_weight * lat / model.g_h
         else:
-            coll_ref, roll_ref = self.reference_sticks(inp)
-        e_in = EmulatorInput(coll_ref, roll_ref, inp.f1, inp.f2, d2z, inp.x_s.h, inp.x_s.phi,
-                             inp.x_h.h, inp.x_h.phi, target)
-        emu, out = emulator_step(state.emulator, e_in, self.gains, self.model, dt=self.dt,
+            coll_ref, roll_ref = self.reference_sticks(inp, model)
+        if self.adapt != "none":
+            coll_ref, roll_ref = coll_ref + corr[0], roll_ref + corr[1]
+        e_in = EmulatorInput(coll_ref, roll_ref, inp.f1, inp.f2, d2z,
+                             inp.x_s.h, inp.x_s.phi, inp.x_h.h, inp.x_h.phi, target)
+        emu, out = emulator_step(state.emulator, e_in, self.gains, model, dt=self.dt,
                                  mode=self.mode, saturate=self.saturate, plant=params)
-        return StickLawState(emu, lateral), out
+        if self.adapt != "none":
+            ad = adapt_record(ad, inp.x_h.h, inp.x_h.phi, out.coll, out.roll)
+            out = out._replace(estimate_bound=ad.at_bound)
+        return StickLawState(emu, lateral, ad), out

@@ -64,6 +64,17 @@ def test_uncertainty_and_gusts_change_the_error():
     assert m.min() >= 15 * 0.9 - 1e-5 and m.max() <= 15 * 1.1 + 1e-5 and m.std() > 0.3
 
 
+def test_drift_draws_within_its_ranges_and_changes_the_error():
+    from jaxemu import DriftRanges
+    a = monte_carlo(jax.random.PRNGKey(2), 32, G, dist=SHORT)
+    b = monte_carlo(jax.random.PRNGKey(2), 32, G, dist=SHORT, drift=DriftRanges(0.05, 0.05))
+    c, s = b.inputs["c_atm_drift"], b.inputs["thrust_sag"]
+    assert np.all(np.abs(c) <= 0.05) and np.all((s >= 0) & (s <= 0.05)) and c.std() > 0.01
+    assert b.info["drift"] == {"c_atm": 0.05, "sag": 0.05} and a.info["drift"] is None
+    np.testing.assert_array_equal(a.inputs["z0"], b.inputs["z0"])   # same scenarios
+    assert not np.allclose(a.metrics["max_ez"], b.metrics["max_ez"])
+
+
 def test_percentiles_are_ordered_and_counts_consistent():
     r = monte_carlo(jax.random.PRNGKey(3), 200, G, dist=SHORT)
     for k, s in r.summary.items():
@@ -115,6 +126,8 @@ def test_mars_preset_runs():
     (dict(n=10, mode="fast"), "mode must be one of"),
     (dict(n=10, dt=True), "dt must be a positive"),
     (dict(n=10, inversion="cubic"), "inversion must be one of"),
+    (dict(n=10, adapt="kalman"), "adapt must be one of"),
+    (dict(n=10, adapt_gains={"omega_x": 1.0}), "adapt_gains: unknown"),
 ])
 def test_bad_inputs_are_rejected(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -133,7 +146,10 @@ def test_cli_writes_json_and_png(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv", [["--n", "0"], ["--n", "5", "--chunk", "-1"],
                                   ["--n", "5", "--gains", "/nonexistent.json"],
-                                  ["--n", "5", "--preset", "venus"], []])
+                                  ["--n", "5", "--preset", "venus"], [],
+                                  ["--n", "5", "--drift-sag", "0.1"],
+                                  ["--n", "5", "--drift", "--drift-c-atm", "1.5"],
+                                  ["--n", "5", "--adapt", "kalman"]])
 def test_cli_bad_arguments_exit_2_and_write_nothing(tmp_path, argv):
     out = tmp_path / "mc.json"
     try:

@@ -269,3 +269,50 @@ def test_paper_protocol_freezes_the_other_gains_with_multi_transform(tmp_path):
     assert (s1.d, s1.d1) == (start.d, start.d1)            # stage 1 trains the PID only
     final = je.Gains(*(p["gains"][k] for k in je.Gains._fields))
     assert final[:6] == pytest.approx(tuple(float(v) for v in s1[:6]), rel=1e-6)  # stage 2: D, D1
+
+
+def test_adapt_tunes_its_numbers_with_their_own_scales_and_the_file_reproduces_them(tmp_path):
+    from jaxemu.adaptation import TUNABLE
+    from tuning.loop import _adaptation_scales, merged_numeric, split_tree, start_tree
+    opts = {"reference": "spacecraft", "inversion": "coupled", "adapt": "parameters",
+            "adapt_gains": {"tau_forget": 3.0, "r_span": 0.2}}
+    cfg = TuneConfig(mode="feedback", options=opts)
+    start = start_tree(cfg)
+    assert set(start["adapt_gains"]) == set(TUNABLE["parameters"])
+    assert start["adapt_gains"]["tau_forget"] == 3.0          # from the configured options
+    # scales: the adaptation numbers' own sizes, the gains' curvature scales left alone
+    flat = jax.tree_util.tree_leaves(start)
+    scales = _adaptation_scales(start, np.full(len(flat), 1e4))
+    assert sorted(scales[:3]) == sorted(start["adapt_gains"].values())
+    assert np.all(scales[3:] == 1e4)
+    # a tuned adapt_gains dict (the tuned fields) merges over the configured one (the rest)
+    _, numeric = split_tree({**start, "adapt_gains": {**start["adapt_gains"], "p0": 0.02}})
+    merged = merged_numeric(cfg.options, numeric)["adapt_gains"]
+    assert merged["r_span"] == 0.2 and merged["p0"] == 0.02
+    # the gains file records simulate keywords that reproduce the tuned system
+    g = je.Gains(0.06, 0.035, 0.01, 1.0, 0.2, 0.5, 0.0, 0.0)
+    path = tmp_path / "a.json"
+    gainsfile.write_json_atomic(str(path), gainsfile.gains_payload(
+        "feedback", g, {**cfg.options, "adapt_gains": merged}))
+    gf = gainsfile.load_gains_file(str(path))
+    traj = je.landing_trajectory(-60.0, 0.1, 6.0)
+    p = je.paper_params()
+    plant = p.replace(z_w=p.z_w * 1.2)
+    a = je.simulate(traj, gf["gains"], plant, model=p, mode="feedback", **gf["options"])
+    b = je.simulate(traj, g, plant, model=p, mode="feedback", reference="spacecraft",
+                    inversion="coupled", adapt="parameters",
+                    adapt_gains=je.AdaptGains(tau_forget=3.0, r_span=0.2, p0=0.02))
+    np.testing.assert_array_equal(np.asarray(a.z_h), np.asarray(b.z_h))
+    c = je.simulate(traj, g, plant, model=p, mode="feedback", reference="spacecraft",
+                    inversion="coupled")
+    assert not np.array_equal(np.asarray(a.z_h), np.asarray(c.z_h))
+
+
+def test_tradeoff_cli_refuses_a_file_not_tuned_for_position(tmp_path, capsys):
+    from tuning.tradeoff import main as tradeoff_main
+    path = tmp_path / "g.json"
+    gainsfile.write_json_atomic(str(path), gainsfile.gains_payload(
+        "feedback", je.default_gains("feedback"), {"reference": "spacecraft"}))
+    assert tradeoff_main([str(path)]) == 2
+    assert "--track position" in capsys.readouterr().err
+    assert tradeoff_main(["/nonexistent.json"]) == 2

@@ -104,6 +104,8 @@ class TuneConfig:
                 raise ValueError("divert landings tune with protocol 'joint'")
             if self.divert_ranges is None:
                 object.__setattr__(self, "divert_ranges", DivertRanges())
+        if full["adapt"] != "none" and self.protocol != "joint":
+            raise ValueError("--adapt tunes its numbers with the gains: protocol 'joint' only")
         if full["track"] == "position" and self.mode != "feedback":
             raise ValueError("--track position needs --mode feedback")
         if self.spread not in ("uniform", "identified"):

@@ -26,7 +26,7 @@ from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvatur
                     from_theta, guarded_step, hessian_diagonal, make_optimizer, step_size,
                     to_theta)
 
-__all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree"]
+__all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree", "merged_numeric"]
 
 
 def training_batch(cfg: TuneConfig):
@@ -44,12 +44,22 @@ def training_batch(cfg: TuneConfig):
 
 def start_tree(cfg: TuneConfig):
     """What is tuned, at its start: the `Gains` (default_gains(mode)), and with
-    track="position" also the lateral gains ({"gains": ..., "lateral_gains": ...})."""
+    track="position" also the lateral gains ({"gains": ..., "lateral_gains": ...}), with
+    adapt != "none" also the adaptation numbers `jaxemu.adaptation.TUNABLE` of that mode
+    ({..., "adapt_gains": {name: value}})."""
     gains = je.default_gains(cfg.mode)
-    if cfg.track != "position":
+    adapt = cfg.options.get("adapt", "none")
+    if cfg.track != "position" and adapt == "none":
         return gains
-    lat = je.options.as_lateral_gains(cfg.options.get("lateral_gains"))
-    return {"gains": gains, "lateral_gains": je.LateralGains(*(float(v) for v in lat))}
+    tree = {"gains": gains}
+    if cfg.track == "position":
+        lat = je.options.as_lateral_gains(cfg.options.get("lateral_gains"))
+        tree["lateral_gains"] = je.LateralGains(*(float(v) for v in lat))
+    if adapt != "none":
+        from jaxemu.adaptation import TUNABLE, as_adapt_gains
+        ag = as_adapt_gains(cfg.options.get("adapt_gains"))
+        tree["adapt_gains"] = {f: float(getattr(ag, f)) for f in TUNABLE[adapt]}
+    return tree
 
 
 def split_tree(tree):
@@ -57,6 +67,43 @@ def split_tree(tree):
     if isinstance(tree, je.Gains):
         return tree, {}
     return tree["gains"], {k: v for k, v in tree.items() if k != "gains"}
+
+
+def merged_numeric(options: dict, numeric: dict) -> dict:
+    """The tuned numeric options over the configured ones: a tuned adapt_gains dict holds the
+    tuned fields only, the configured one (if any) the rest."""
+    out = dict(numeric)
+    if "adapt_gains" in out and isinstance(options.get("adapt_gains"), dict):
+        out["adapt_gains"] = {**options["adapt_gains"], **out["adapt_gains"]}
+    return out
+
+
+def _adaptation_scales(start, scales):
+    """The adaptation numbers' scales are their start values, not the loss curvature: on
+    nominal landings the adaptation barely acts, the curvature is near zero, and its scale
+    (sqrt(L0 / H_ii), thousands of rad/s for an observer bandwidth) would make one Adam step
+    move a bandwidth by orders of magnitude."""
+    if not isinstance(start, dict) or "adapt_gains" not in start:
+        return scales
+    scales = np.array(scales, float)
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(start)[0]]
+    leaves = jax.tree_util.tree_leaves(start)
+    for i, p in enumerate(paths):
+        if p.startswith("['adapt_gains']"):
+            scales[i] = abs(float(leaves[i]))
+    return scales
+
+
+def _hashed(options: dict) -> tuple:
+    """The options as a jit static argument: sorted items, dict values (lateral_gains,
+    adapt_gains given in the configuration) as sorted item tuples."""
+    return tuple(sorted((k, tuple(sorted(v.items())) if isinstance(v, dict) else v)
+                        for k, v in options.items()))
+
+
+def _unhashed(options) -> dict:
+    return {k: dict(v) if k in ("lateral_gains", "adapt_gains") and isinstance(v, tuple)
+            else v for k, v in dict(options).items()}
 
 
 def _stages(cfg: TuneConfig, train):
@@ -79,15 +126,17 @@ def _loss(tree, batch, params, controller, *, mode, n_steps, options, loss, batc
     `batched` (one plant per trajectory). With `margins`, the margin penalty of the nominal
     model's loops is added."""
     gains, numeric = split_tree(tree)
+    options = _unhashed(options)
     plant, model = params if batched else (params, None)
     value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
                             options=dict(options), model=model, params_batched=batched,
                             controller=controller, numeric=numeric)
     if margins is not None:
         nominal = model if batched else plant
+        opts = dict(options)
         value = value + margin_weight * margin_penalty(
-            gains, nominal, margins, dt=dict(options).get("dt", je.OPTIONS["dt"]),
-            height_scales=height_scales)
+            gains, nominal, margins, dt=opts.get("dt", je.OPTIONS["dt"]),
+            height_scales=height_scales, options={**opts, **merged_numeric(opts, numeric)})
     return value, jnp.any(aux.diverged)
 
 
@@ -109,7 +158,7 @@ def _static(cfg: TuneConfig, batch, batched: bool = False) -> dict:
     """The compile-time part of the loss: module-level jits are reused across runs."""
     tf_max = cfg.tf_max if batched else batch.tf
     return dict(mode=cfg.mode, n_steps=je.n_steps_for(tf_max, cfg.dt),
-                options=tuple(sorted(cfg.options.items())), loss=cfg.loss, batched=batched,
+                options=_hashed(cfg.options), loss=cfg.loss, batched=batched,
                 margins=cfg.margins, margin_weight=cfg.margin_weight,
                 height_scales=cfg.height_scales)
 
@@ -203,8 +252,14 @@ class _Stop:
 def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, best_loss,
              best_theta, stage1_theta, done):
     gains, numeric = split_tree(from_theta(best_theta, scales))
-    options = {**cfg.options, **{k: {f: float(x) for f, x in v._asdict().items()}
+    numeric = merged_numeric(cfg.options, numeric)
+    as_dict = lambda v: v._asdict() if hasattr(v, "_asdict") else v
+    options = {**cfg.options, **{k: {f: float(x) for f, x in as_dict(v).items()}
                                  for k, v in numeric.items()}}
+    if "adapt_gains" in options:          # the file records every adaptation number
+        from jaxemu.adaptation import as_adapt_gains
+        options["adapt_gains"] = {f: float(x) for f, x in
+                                  as_adapt_gains(options["adapt_gains"])._asdict().items()}
     ckpt = {"step": step, "stage": stage, "done": done, "theta": encode_tree(state.theta),
             "opt_state": encode_tree(state.opt_state), "loss": float(state.loss),
             "grad": encode_tree(state.grad), "best_loss": best_loss,
@@ -259,6 +314,7 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
             None, start, cfg.mode,
             diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, treedef=treedef,
                                                 **st))
+        scales = _adaptation_scales(start, scales)
     if cfg.robust:
         rvg = _robust_objective(cfg, scales, params, controller)
         current = {"step": 0}

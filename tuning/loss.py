@@ -101,7 +101,8 @@ def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: Lo
     controller of `jaxemu.controller`); `checkpoint` is the rematerialisation segment
     ("auto": `checkpoint_segment(n_steps)`). `numeric`: numeric simulate options given as
     traced values (track_weight, lateral_gains), e.g. while they are tuned."""
-    opts = {**OPTIONS, **options, **(numeric or {})}
+    from .loop import merged_numeric
+    opts = {**OPTIONS, **options, **merged_numeric(options, numeric or {})}
     if params_batched and model is None:
         raise ValueError("params_batched=True needs an unbatched nominal model")
     seg = checkpoint_segment(n_steps) if checkpoint == "auto" else checkpoint

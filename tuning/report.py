@@ -74,16 +74,21 @@ def format_table(ev: dict) -> str:
     return "\n".join(lines)
 
 
-def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=None) -> dict:
+def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=None,
+                    options: dict | None = None) -> dict:
     """SPEC 13's margins of both loops at hover and, with `max_roll` [rad], the worst of each
     over the landings' roll range: along a rollout the height loop is the hover loop with its
     gain times cos(phi_h) (the roll loop does not change), so the range is covered by 21
-    scales in [cos(max_roll), 1]. With the config's requirements: whether all are met."""
+    scales in [cos(max_roll), 1]. With the config's requirements: whether all are met.
+    `options` (default cfg.options): with adapt != "none" the loops include the adaptation
+    (`jaxemu.composed`; the heave-gain scale then acts on the PID's gains only)."""
     import math
     from jaxemu.margins import margins_report, to_json
-    from jaxemu.stability import _scaled, loop_margins
+    from jaxemu.composed import margins_with_options
+    from jaxemu.stability import _scaled
     params = je.paper_params() if params is None else params
-    hover = margins_report(gains, params, cfg.dt)
+    options = cfg.options if options is None else options
+    hover = margins_report(gains, params, cfg.dt, options=options)
     out = {"hover": to_json(hover)}
     ok = all(m["stable"] for m in hover.values())
     req = cfg.margins
@@ -92,7 +97,8 @@ def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=
     if max_roll is not None:
         worst = {}
         for s in np.linspace(math.cos(max_roll), 1.0, 21):
-            m = loop_margins(_scaled(gains, "height", s), "height", params, dt=cfg.dt)
+            m = margins_with_options(_scaled(gains, "height", s), "height", params,
+                                     options=options, dt=cfg.dt)
             if req is not None:
                 ok &= req.met(m)
             if not m["stable"]:

@@ -70,6 +70,10 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="what the helicopter emulates: attitude (h, phi) or position (h, y; "
                          "tunes the lateral gains too; needs --mode feedback --reference "
                          "spacecraft)")
+    ap.add_argument("--adapt", choices=("none", "disturbance", "parameters"), default=d("none"),
+                    help="adaptive emulation (jaxemu.adaptation): disturbance observers, or "
+                         "online estimates of z_w, the thrust constant and the actuator gain; "
+                         "its bandwidths / forgetting / prior are tuned with the gains")
     ap.add_argument("--track-weight", type=float, default=d(1.0),
                     help="with --track position: 1 = position, 0 = attitude")
     ap.add_argument("--y1", type=float, nargs=2, metavar=("LO", "HI"),
@@ -123,7 +127,7 @@ def _config_from_args(a) -> TuneConfig:
     if a.y1 and not divert:
         raise ValueError("--y1 sets the divert target range: it needs --scenario divert")
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
-               "track": a.track, "track_weight": a.track_weight}
+               "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt}
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p)
     margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,
                                  a.min_delay_margin)
@@ -160,6 +164,7 @@ _FLAG_FIELDS = {
     "min_delay_margin": lambda c: c.margins and c.margins.min_delay_margin_s,
     "margin_weight": lambda c: c.margin_weight,
     "scenario": lambda c: c.scenario, "track": lambda c: c.track,
+    "adapt": lambda c: c.options.get("adapt", "none"),
     "track_weight": lambda c: c.options.get("track_weight", 1.0),
     "y1": lambda c: c.divert_ranges and c.divert_ranges.y1,
     "y_scale": lambda c: c.loss.y_scale, "spread": lambda c: c.spread,
@@ -238,7 +243,9 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
             print(f"{name:>14}: trial 1 max|e_z| {t['trial1']['max_ez']:.3g} m, trial 2 max|e_z| "
                   f"{t['trial2']['max_ez']:.3g} m (rms {t['trial2']['rms_ez']:.3g} m)")
     if cfg.mode == "feedback":
-        mg = {name: report.margins_summary(cfg, g, ev["max_roll_heldout"].get(name), params)
+        opt = {"start": cfg.options, "tuned": payload["options"]}
+        mg = {name: report.margins_summary(cfg, g, ev["max_roll_heldout"].get(name), params,
+                                           options=opt[name])
               for name, g in (("start", start), ("tuned", tuned))}
         extra["margins"] = mg
         print(report.format_margins(mg))

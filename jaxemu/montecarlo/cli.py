@@ -56,6 +56,17 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--spread", choices=("uniform", "identified"), default="uniform",
                     help="plants: the default uniform relative spreads, or drawn from the "
                          "params file's identified mean and covariance")
+    ap.add_argument("--drift", action="store_true",
+                    help="time-varying helicopters: c_atm drifting by up to --drift-c-atm and "
+                         "rotor thrust sagging by up to --drift-sag over each landing "
+                         "(jaxemu.DriftRanges, jaxemu.disturbance.PlantDrift)")
+    ap.add_argument("--drift-c-atm", type=float, default=0.05, metavar="REL",
+                    help="with --drift: c_atm_drift ~ U(-REL, REL)")
+    ap.add_argument("--drift-sag", type=float, default=0.05, metavar="REL",
+                    help="with --drift: thrust_sag ~ U(0, REL)")
+    ap.add_argument("--adapt", choices=("none", "disturbance", "parameters"),
+                    help="override the gains file's adaptation (option adapt; its tuned "
+                         "adapt_gains are kept)")
     ap.add_argument("--campaign", metavar="DIR",
                     help="chunked, resumable run in DIR (chunk files of --chunk scenarios, "
                          "default 4096)")
@@ -126,6 +137,16 @@ def main(argv=None) -> int:
         elif a.spread == "identified":
             raise ValueError("--spread identified needs --params FILE (an identified model)")
         dist = mars_dist() if a.preset == "mars" else ScenarioDist()
+        drift = None
+        if a.drift:
+            from ..scenarios import DriftRanges
+            drift = DriftRanges(a.drift_c_atm, a.drift_sag).check()
+        elif (a.drift_c_atm, a.drift_sag) != (0.05, 0.05):
+            raise ValueError("--drift-c-atm / --drift-sag need --drift")
+        if a.adapt is not None:
+            opts["adapt"] = a.adapt
+            from ..options import check_options
+            check_options(opts)
         divert = None
         if a.scenario == "divert":
             from ..divert import DivertRanges
@@ -153,11 +174,12 @@ def main(argv=None) -> int:
                   "gains": dict(zip(Gains._fields, map(float, gains))), "options": opts,
                   "dist": dist.to_dict(), "float64": bool(a.float64),
                   "scenario": a.scenario, "params": a.params and _params_json(params),
-                  "spread": a.spread}
+                  "spread": a.spread, "drift": drift and drift.to_dict()}
         try:
             res = run_campaign(a.campaign, config, key, a.n, gains, chunk=a.chunk or 4096,
                                process_index=rank, process_count=count, mode=mode,
-                               params=params, dist=dist, divert=divert, spread=spread, **opts)
+                               params=params, dist=dist, divert=divert, spread=spread,
+                               drift=drift, **opts)
         except CampaignError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -165,7 +187,7 @@ def main(argv=None) -> int:
             return 0
     else:
         res = monte_carlo(key, a.n, gains, mode=mode, params=params, dist=dist, chunk=a.chunk,
-                          progress=_bar, divert=divert, spread=spread, **opts)
+                          progress=_bar, divert=divert, spread=spread, drift=drift, **opts)
     s, info = res.summary, res.info
     if campaign:
         print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
@@ -193,7 +215,8 @@ def main(argv=None) -> int:
         out = {"summary": s, "worst": worst(res, by="max_ey" if divert else "max_ez"),
                "info": info, "preset": a.preset, "scenario": a.scenario,
                "seed": a.seed, "gains": dict(zip(Gains._fields, map(float, gains))),
-               "options": opts, "dist": dist.to_dict()}
+               "options": opts, "dist": dist.to_dict(),
+               "drift": drift and drift.to_dict()}
         write_json_atomic(a.json_out, out)
         print("wrote", a.json_out)
     if a.plot:

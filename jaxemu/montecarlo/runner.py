@@ -21,7 +21,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..components import check_finite
 from ..controller import as_controller
-from ..disturbance import GustsAndNoise
+from ..disturbance import GustsAndNoise, PlantDrift
 from ..emulator import Gains
 from ..engine import rollout
 from ..observers import SaveMetrics
@@ -60,13 +60,29 @@ def _plant(sc, params, spread):
     return spread.draw(jax.random.fold_in(sc.key, SPREAD_STREAM), params)
 
 
-def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, spread, *, n,
-                  mode, options):
+#: The sub-stream of drift draws (scenario i: fold_in(its key, DRIFT_STREAM)).
+DRIFT_STREAM = 0x44524654
+
+
+def _drift(sc, drift, dtype):
+    """Scenario sc's (c_atm_drift, thrust_sag) of `DriftRanges` drift (zeros without)."""
+    if drift is None:
+        return jnp.zeros(2, dtype)
+    u = jax.random.uniform(jax.random.fold_in(sc.key, DRIFT_STREAM), (2,), dtype)
+    return jnp.stack([drift.c_atm * (2 * u[0] - 1), drift.sag * u[1]])
+
+
+def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, spread, drift,
+                  *, n, mode, options):
     opts = {**OPTIONS, **dict(options), **numeric}
     traj = landing_trajectory(sc.z0, sc.phi0, sc.tf) if landing is None else landing
     plant = _plant(sc, params, spread)
+    disturbance = gusts_of(dist, opts["dt"])
+    if drift is not None:
+        c, sag = _drift(sc, drift, jnp.result_type(float))
+        disturbance = PlantDrift(disturbance, c, sag, traj.tf, dt=opts["dt"])
     loop = landing_loop(traj, gains, plant, model=model, controller=controller,
-                        disturbance=gusts_of(dist, opts["dt"]), mode=mode, dh0=sc.dh0,
+                        disturbance=disturbance, mode=mode, dh0=sc.dh0,
                         dphi0=sc.dphi0, **opts)
     e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics(dt=opts["dt"]))
     out = {k: getattr(e, k) for k in METRICS + ("diverged", "status", "first_failure")}
@@ -78,10 +94,11 @@ def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, 
 
 
 def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None,
-                  divert=None, spread=None, *, n, mode, options):
+                  divert=None, spread=None, drift=None, *, n, mode, options):
     """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard). With
     `divert` (`DivertRanges`), each scenario is a divert landing drawn from it (from
-    fold_in(fold_in(key, DIVERT_STREAM), i)), with dist's spreads, offsets and gusts."""
+    fold_in(fold_in(key, DIVERT_STREAM), i)), with dist's spreads, offsets and gusts. With
+    `drift` (`DriftRanges`) each scenario's helicopter drifts (`PlantDrift`)."""
     numeric = {} if numeric is None else numeric
     sc = sample_scenarios(key, index, dist)
     if divert is None:
@@ -92,9 +109,12 @@ def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None
                                   params.g_s)
         inp = {k: getattr(landings, k) for k in ("z0", "tf", "y1", "t_div", "phi0")}
     one = lambda s, ld: _run_scenario(s, ld, gains, params, params, controller, dist, numeric,
-                                      spread, n=n, mode=mode, options=options)
+                                      spread, drift, n=n, mode=mode, options=options)
     m = jax.vmap(one)(sc, landings)
     inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0})
+    if drift is not None:
+        dr = jax.vmap(lambda s: _drift(s, drift, jnp.result_type(float)))(sc)
+        inp.update({"c_atm_drift": dr[:, 0], "thrust_sag": dr[:, 1]})
     if spread is None:
         inp.update({u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)})
     else:
@@ -105,7 +125,7 @@ def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None
 
 #: The sub-stream of divert geometries (scenario i: fold_in(fold_in(key, DIVERT_STREAM), i)).
 DIVERT_STREAM = 0x44495654
-_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "mode", "options", "divert"))
+_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "mode", "options", "divert", "drift"))
 
 
 class MonteCarloResult(NamedTuple):
@@ -137,18 +157,20 @@ def summarise_metrics(metrics: dict) -> dict:
 def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 params: Params | None = None, dist: ScenarioDist | None = None,
                 chunk: int | None = None, progress=None, first: int = 0, controller=None,
-                warmup: bool = True, divert=None, spread=None,
+                warmup: bool = True, divert=None, spread=None, drift=None,
                 dt: float = OPTIONS["dt"], saturate: bool = OPTIONS["saturate"],
                 inversion: str = OPTIONS["inversion"],
                 reference: str = OPTIONS["reference"], track: str = OPTIONS["track"],
                 track_weight=OPTIONS["track_weight"],
-                lateral_gains=OPTIONS["lateral_gains"]) -> MonteCarloResult:
+                lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
+                adapt_gains=OPTIONS["adapt_gains"]) -> MonteCarloResult:
     """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
     summary.
 
-    `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains` are
-    `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
-    `DivertRanges` to draw divert landings from (SPEC 11) instead of trajectories; `controller` replaces Eq. 6 as in `simulate`. `chunk`
+    `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains`,
+    `adapt`, `adapt_gains` are `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
+    `DivertRanges` to draw divert landings from (SPEC 11) instead of trajectories; `drift`: a
+    `DriftRanges` of time-varying helicopters (`jaxemu.disturbance.PlantDrift`); `controller` replaces Eq. 6 as in `simulate`. `chunk`
     scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
     axis; `progress(done, n)` is called after each chunk. `first` lets several processes
     (hosts) share one global stream: process i runs `first = i * n` and the union equals one
@@ -164,7 +186,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     check_finite(gains, "gains")
     check_mode(mode)
     options = dict(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
-                   track=track, track_weight=track_weight, lateral_gains=lateral_gains)
+                   track=track, track_weight=track_weight, lateral_gains=lateral_gains,
+                   adapt=adapt, adapt_gains=adapt_gains)
     check_options(options)
     static_opts, numeric = split_options(options)
     if divert is not None and reference != "spacecraft":
@@ -172,6 +195,11 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     controller = as_controller(controller)
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist() if dist is None else dist).check()
+    if drift is not None:
+        from ..scenarios import DriftRanges
+        if not isinstance(drift, DriftRanges):
+            raise TypeError(f"drift must be a jaxemu.DriftRanges, got {type(drift).__name__}")
+        drift.check()
     steps = int(round((dist.tf[1] if divert is None else divert.tf[1]) / dt))
     devices = jax.local_devices()
     nd = len(devices)
@@ -195,7 +223,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     if warmup:
         warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
         jax.block_until_ready([local(key, sh.data, gains, params, dist, controller, numeric,
-                                     divert=divert, spread=spread)
+                                     divert=divert, spread=spread, drift=drift)
                                for sh in warm.addressable_shards])
     t_compile = time.perf_counter() - t0
     parts_m, parts_i = [], []
@@ -204,7 +232,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
         idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
                              sharding)
         outs = [local(key, sh.data, gains, params, dist, controller, numeric, divert=divert,
-                      spread=spread) for sh in idx.addressable_shards]
+                      spread=spread, drift=drift) for sh in idx.addressable_shards]
         glue = lambda *leaves: jax.make_array_from_single_device_arrays(
             (chunk,), sharding, list(leaves))
         m, inp = jax.tree_util.tree_map(glue, *outs)
@@ -220,7 +248,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
             "seconds": seconds, "compile_seconds": t_compile,
             "trajectory_steps_per_second": n * steps / seconds, "mode": mode,
             "scenario": "landing" if divert is None else "divert",
-            **{k: v for k, v in options.items() if k != "lateral_gains"}}
+            "drift": None if drift is None else drift.to_dict(),
+            **{k: v for k, v in options.items() if k not in ("lateral_gains", "adapt_gains")}}
     return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
 
 

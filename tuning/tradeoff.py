@@ -1,0 +1,93 @@
+"""The position / attitude compromise of `track="position"`: max |e_y| against max |e_phi| over
+a set of divert landings, for a sweep of the track weight (1 = position, 0 = attitude).
+
+    python -m tuning.tradeoff GAINS.json [--weights 0 0.25 0.5 0.75 1] [--plot tradeoff.png]
+                              [--json tradeoff.json]
+
+GAINS is a gains file tuned with --track position (its options, lateral gains included, are
+used; only track_weight changes). The landings are the default held-out divert grid of
+`tuning.batches.heldout_diverts` over the file's divert ranges. The weight is a numeric leaf
+of the loop: one compile serves the whole sweep.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import jax
+import numpy as np
+
+import jaxemu as je
+from jaxemu.gainsfile import GainsFileError, load_gains_file
+from jaxemu.jsonio import write_json_atomic
+
+from .batches import heldout_diverts
+
+__all__ = ["sweep", "main"]
+
+
+def sweep(gains, options: dict, landings, weights, params=None) -> dict:
+    """{"weights", "max_ey", "max_ephi", "max_ez"}: the worst over `landings` per weight."""
+    params = je.paper_params() if params is None else params
+    opts = {k: v for k, v in {**je.OPTIONS, **options}.items() if k != "track_weight"}
+    n = je.n_steps_for(landings.tf, opts["dt"])
+
+    @jax.jit
+    def run(w):
+        e = jax.vmap(lambda ld: je.simulate(ld, gains, params, mode="feedback", n_steps=n,
+                                            observer=je.SaveMetrics(), track_weight=w,
+                                            **opts))(landings)
+        ok = ~e.diverged
+        worst = lambda v: jax.numpy.max(jax.numpy.where(ok, v, 0.0))
+        return worst(e.max_ey), worst(e.max_ephi), worst(e.max_ez), jax.numpy.sum(~ok)
+
+    out = {"weights": [], "max_ey": [], "max_ephi": [], "max_ez": [], "diverged": []}
+    for w in weights:
+        ey, ephi, ez, nd = (float(v) for v in run(float(w)))
+        for k, v in zip(("weights", "max_ey", "max_ephi", "max_ez", "diverged"),
+                        (float(w), ey, ephi, ez, int(nd))):
+            out[k].append(v)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tuning.tradeoff", description=__doc__.split(
+        "\n\n")[0])
+    ap.add_argument("gains", help="gains file tuned with --track position")
+    ap.add_argument("--weights", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    ap.add_argument("--plot", help="write the trade-off figure here (PNG)")
+    ap.add_argument("--json", dest="json_out", help="write the sweep here")
+    a = ap.parse_args(argv)
+    try:
+        gf = load_gains_file(a.gains)
+        opts = dict(gf["options"])
+        if gf["mode"] != "feedback" or opts.get("track") != "position":
+            raise ValueError(f"{a.gains} was not tuned with --mode feedback --track position")
+        if not all(np.isfinite(a.weights)) or min(a.weights) < 0 or max(a.weights) > 1:
+            raise ValueError(f"--weights must lie in [0, 1], got {a.weights}")
+        scen = gf.get("scenario") or {}
+        ranges = (je.DivertRanges.from_dict(scen["ranges"]) if scen.get("kind") == "divert"
+                  else je.DivertRanges())
+    except (GainsFileError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    landings = heldout_diverts(ranges)
+    res = sweep(gf["gains"], opts, landings, a.weights)
+    print(f"{len(landings.tf)} held-out divert landings, {a.gains}")
+    print(f"{'weight':>7} {'max|e_y| m':>11} {'max|e_phi| rad':>15} {'max|e_z| m':>11} diverged")
+    for i, w in enumerate(res["weights"]):
+        print(f"{w:>7.2f} {res['max_ey'][i]:>11.4g} {res['max_ephi'][i]:>15.4g} "
+              f"{res['max_ez'][i]:>11.4g} {res['diverged'][i]:>8d}")
+    if a.json_out:
+        write_json_atomic(a.json_out, {"gains_file": a.gains, **res})
+        print("wrote", a.json_out)
+    if a.plot:
+        from jaxemu.plots import plot_tradeoff
+        print("wrote", plot_tradeoff(res["weights"], res["max_ey"], res["max_ephi"], a.plot,
+                                     f"position/attitude compromise, {len(landings.tf)} "
+                                     f"held-out diverts ({a.gains})"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
