@@ -167,7 +167,10 @@ def test_evaluate_writes_cases_and_rollouts_that_replay(tmp_path):
     # --save-rollouts also with today's --cases files
     cases_csv = tmp_path / "c.csv"
     cases_csv.write_text("z0,phi0,tf\n-40,0.2,5\n")
-    assert main([_gains(tmp_path), "--cases", str(cases_csv), "--save-rollouts",
+    from jaxemu.gainsfile import write_gains_file
+    today = str(tmp_path / "today.json")          # today's landings with today's options
+    write_gains_file(today, "feedback", G, {})
+    assert main([today, "--cases", str(cases_csv), "--save-rollouts",
                  str(tmp_path / "c.npz")]) == 0
     assert np.load(tmp_path / "c.npz")["z_h"].shape == (1, 501)
 
