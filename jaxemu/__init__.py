@@ -39,5 +39,6 @@ from .linear import LinearModel, linearize
 from .stability import loop_margins, MarginRequirements
 from .montecarlo import MonteCarloResult, monte_carlo, summarise_metrics
 from .adaptation import ADAPTS, AdaptGains, DEFAULT_ADAPT
+from .identification import identify, Identification
 
 __version__ = "0.2.0"

@@ -37,6 +37,8 @@ the rollout's status (`Status.ESTIMATE_BOUND`).
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Any, NamedTuple
 
 import jax
@@ -93,7 +95,6 @@ def as_adapt_gains(g) -> AdaptGains:
         g = DEFAULT_ADAPT._replace(**g)
     if not isinstance(g, AdaptGains):
         raise TypeError(f"adapt_gains must be an AdaptGains or a dict, got {type(g).__name__}")
-    import math
     for k, v in g._asdict().items():
         try:
             f = float(v)
@@ -138,7 +139,6 @@ def adapt_init(x_h0, model: Params, g: AdaptGains) -> AdaptState:
 
 def adapted_model(model: Params, r) -> Params:
     """The inversion's model with the parameter estimates r (module docstring)."""
-    import dataclasses
     return dataclasses.replace(model, k_nl=model.k_nl * r[1],
                                act_b0=model.act_b0 * r[0] / r[1], z_w=model.z_w * r[2])
 
@@ -149,11 +149,12 @@ def _filter2(x, u, w):
     return jnp.stack([x[1], w**2 * (u - x[0]) - 2 * w * x[1]])
 
 
-def _propagate(state: AdaptState, g: AdaptGains, model: Params, h, phi, dt):
-    """Over the last interval [t_k-1, t_k]: the model actuator, the observers (prediction and
-    correction together, in continuous time) and the filters, with the sticks applied at
-    t_k-1 held and the measured h, phi interpolated linearly between t_k-1 and t_k (so that
-    every filtered signal sees the same interval)."""
+def _propagate(state: AdaptState, adapt: str, g: AdaptGains, model: Params, h, phi, dt):
+    """Over the last interval [t_k-1, t_k]: the model actuator and what `adapt` uses of the
+    observers (prediction and correction together, in continuous time; "disturbance") and the
+    filters ("parameters"), with the sticks applied at t_k-1 held and the measured h, phi
+    interpolated linearly between t_k-1 and t_k (so that every filtered signal sees the same
+    interval). The states the mode does not use stay where they are."""
     coll, roll, h0, phi0 = state.last
     wf = g.omega_f
     w = jnp.minimum(g.omega_h, 2.0 / dt)
@@ -167,14 +168,18 @@ def _propagate(state: AdaptState, g: AdaptGains, model: Params, h, phi, dt):
         dth = jnp.stack([theta[1], -model.act_a1 * theta[1] - model.act_a0 * theta[0]
                          + model.act_b0 * coll])
         c = jnp.cos(pp)
-        gamma = rotor_thrust(theta[0], model)
-        dobs_h = jnp.stack([obs_h[1], gamma * c / model.m_h - model.g_h + model.z_w * obs_h[1]
-                            + obs_h[2], 0.0 * obs_h[2]]) + Lh * (hh - obs_h[0])
-        dobs_p = jnp.stack([obs_phi[1], -model.k13 * obs_phi[1] + model.k12 * roll
-                            + obs_phi[2], 0.0 * obs_phi[2]]) + Lp * (pp - obs_phi[0])
-        dfilt = jnp.concatenate([_filter2(filt[0:2], hh, wf),
-                                 _filter2(filt[2:4], theta[0] * c, wf),
-                                 _filter2(filt[4:6], c, wf)])
+        dobs_h, dobs_p, dfilt = 0.0 * obs_h, 0.0 * obs_phi, 0.0 * filt
+        if adapt == "disturbance":
+            gamma = rotor_thrust(theta[0], model)
+            dobs_h = jnp.stack([obs_h[1], gamma * c / model.m_h - model.g_h
+                                + model.z_w * obs_h[1] + obs_h[2], 0.0 * obs_h[2]]) \
+                + Lh * (hh - obs_h[0])
+            dobs_p = jnp.stack([obs_phi[1], -model.k13 * obs_phi[1] + model.k12 * roll
+                                + obs_phi[2], 0.0 * obs_phi[2]]) + Lp * (pp - obs_phi[0])
+        else:
+            dfilt = jnp.concatenate([_filter2(filt[0:2], hh, wf),
+                                     _filter2(filt[2:4], theta[0] * c, wf),
+                                     _filter2(filt[4:6], c, wf)])
         return (1.0 / dt + 0.0 * s, dth, dobs_h, dobs_p, dfilt)
 
     step = jnp.where(state.started, dt, 0.0)
@@ -208,7 +213,7 @@ def adapt_step(state: AdaptState, adapt: str, g: AdaptGains, model: Params, h_me
     zero = 0.0 * h_meas
     if adapt == "none":
         return state, (zero, zero), model
-    state = _propagate(state, g, model, h_meas, phi_meas, dt)
+    state = _propagate(state, adapt, g, model, h_meas, phi_meas, dt)
     if adapt == "disturbance":
         obs_h, obs_phi = state.obs_h, state.obs_phi
         dh = jnp.clip(obs_h[2], -g.d_max, g.d_max)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+from .adaptation import ADAPTS, as_adapt_gains
+
 import numpy as np
 
 __all__ = ["MODES", "INVERSIONS", "REFERENCES", "TRACKS", "OPTIONS", "STATIC_OPTIONS",
@@ -118,7 +120,6 @@ def split_options(options: dict):
     filled in: the first is hashable (a jit static argument), the second a pytree."""
     full = {**OPTIONS, **options}
     static = tuple(sorted((k, full[k]) for k in STATIC_OPTIONS))
-    from .adaptation import as_adapt_gains
     numeric = {"track_weight": full["track_weight"],
                "lateral_gains": as_lateral_gains(full["lateral_gains"]),
                "adapt_gains": as_adapt_gains(full["adapt_gains"])}
@@ -162,7 +163,6 @@ def check_options(options: dict) -> dict:
     check_track(full["track"])
     check_track_weight(full["track_weight"])
     as_lateral_gains(full["lateral_gains"])
-    from .adaptation import ADAPTS, as_adapt_gains
     _one_of("adapt", full["adapt"], ADAPTS)
     as_adapt_gains(full["adapt_gains"])
     if full["track"] == "position" and (full["reference"] != "spacecraft"

@@ -21,13 +21,12 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 import time
 import warnings
 
 import numpy as np
 
-from ..jsonio import write_json_atomic
+from ..jsonio import write_atomic, write_json_atomic
 from .runner import MonteCarloResult, monte_carlo, summarise_metrics
 
 __all__ = ["CampaignError", "CampaignWarning", "run_campaign", "chunk_path", "read_chunk",
@@ -65,18 +64,8 @@ def write_chunk(path: str, first: int, metrics: dict, inputs: dict) -> None:
     arrays = {"index": np.arange(first, first + len(metrics["max_ez"]), dtype=np.int64),
               **{f"metric.{k}": np.asarray(v) for k, v in metrics.items()},
               **{f"input.{k}": np.asarray(v) for k, v in inputs.items()}}
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-chunk-", suffix=".npz", dir=d)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, sha256=np.array(_digest(arrays)), **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, lambda f: np.savez(f, sha256=np.array(_digest(arrays)), **arrays),
+                 binary=True, suffix=".npz")
 
 
 def read_chunk(path: str, first: int, count: int):

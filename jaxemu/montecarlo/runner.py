@@ -65,22 +65,19 @@ DRIFT_STREAM = 0x44524654
 
 
 def _drift(sc, drift, dtype):
-    """Scenario sc's (c_atm_drift, thrust_sag) of `DriftRanges` drift (zeros without)."""
-    if drift is None:
-        return jnp.zeros(2, dtype)
+    """Scenario sc's (c_atm_drift, thrust_sag) of `DriftRanges` drift."""
     u = jax.random.uniform(jax.random.fold_in(sc.key, DRIFT_STREAM), (2,), dtype)
     return jnp.stack([drift.c_atm * (2 * u[0] - 1), drift.sag * u[1]])
 
 
-def _run_scenario(sc, landing, gains, params, model, controller, dist, numeric, spread, drift,
+def _run_scenario(sc, landing, drift, gains, params, model, controller, dist, numeric, spread,
                   *, n, mode, options):
     opts = {**OPTIONS, **dict(options), **numeric}
     traj = landing_trajectory(sc.z0, sc.phi0, sc.tf) if landing is None else landing
     plant = _plant(sc, params, spread)
     disturbance = gusts_of(dist, opts["dt"])
-    if drift is not None:
-        c, sag = _drift(sc, drift, jnp.result_type(float))
-        disturbance = PlantDrift(disturbance, c, sag, traj.tf, dt=opts["dt"])
+    if drift is not None:                  # drift: this scenario's (c_atm_drift, thrust_sag)
+        disturbance = PlantDrift(disturbance, drift[0], drift[1], traj.tf, dt=opts["dt"])
     loop = landing_loop(traj, gains, plant, model=model, controller=controller,
                         disturbance=disturbance, mode=mode, dh0=sc.dh0,
                         dphi0=sc.dphi0, **opts)
@@ -108,12 +105,13 @@ def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None
         landings = sample_diverts(jax.random.fold_in(key, DIVERT_STREAM), index, divert,
                                   params.g_s)
         inp = {k: getattr(landings, k) for k in ("z0", "tf", "y1", "t_div", "phi0")}
-    one = lambda s, ld: _run_scenario(s, ld, gains, params, params, controller, dist, numeric,
-                                      spread, drift, n=n, mode=mode, options=options)
-    m = jax.vmap(one)(sc, landings)
+    dr = (None if drift is None else
+          jax.vmap(lambda s: _drift(s, drift, jnp.result_type(float)))(sc))
+    one = lambda s, ld, d: _run_scenario(s, ld, d, gains, params, params, controller, dist,
+                                         numeric, spread, n=n, mode=mode, options=options)
+    m = jax.vmap(one)(sc, landings, dr)
     inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0})
     if drift is not None:
-        dr = jax.vmap(lambda s: _drift(s, drift, jnp.result_type(float)))(sc)
         inp.update({"c_atm_drift": dr[:, 0], "thrust_sag": dr[:, 1]})
     if spread is None:
         inp.update({u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)})
