@@ -44,6 +44,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import linsolve
 from .helicopter import rotor_thrust
 from .integrate import rk4_step
 from .params import Params
@@ -241,7 +242,7 @@ def adapt_step(state: AdaptState, adapt: str, g: AdaptGains, model: Params, h_me
     R_new = lam * state.R + jnp.outer(psi, psi)
     b_new = lam * state.b + psi * y
     Q = (g.sigma_e**2 / g.p0) * jnp.eye(3, dtype=psi.dtype)
-    r_new = jnp.linalg.solve(R_new + Q, b_new + Q @ jnp.ones(3, psi.dtype))
+    r_new = linsolve.solve(R_new + Q, b_new + Q @ jnp.ones(3, psi.dtype))   # no LAPACK
     r = jnp.where(rich, r_new, state.r)
     R = jnp.where(rich, R_new, state.R)
     b = jnp.where(rich, b_new, state.b)

@@ -133,9 +133,9 @@ def composed_response(gains, loop, params, omega, *, options=None, dt=0.01, ss=N
     A, B, C = composed_loop(gains, loop, params, options=options, dt=dt) if ss is None else ss
     z = jnp.exp(1j * jnp.asarray(omega) * dt)
     eye = jnp.eye(A.shape[0], dtype=z.dtype)
-    # one unbatched solve per frequency (lax.map, not vmap): jaxlib's batched LAPACK kernels
-    # split a batch over the CPU thread pool, and two of them running at once on a 2-thread
-    # pool were seen to wait on each other for ever (a margin penalty with four loops hung)
+    # one unbatched LAPACK solve per frequency (lax.map, not vmap): batched LAPACK kernels
+    # were seen to deadlock the CPU thread pool (`jaxemu.linsolve` says why; its LAPACK-free
+    # solve is too slow to compile at n = 22). Under an outer vmap this is batched again.
     res = jax.lax.map(lambda zz: jnp.linalg.solve(zz * eye - A, B.astype(z.dtype)), z)
     return -jnp.einsum("j,wjk->w", C[0].astype(z.dtype), res)
 

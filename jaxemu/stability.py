@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import linsolve
 from .emulator import Gains
 from .linear import linearize, zoh
 from .params import Params
@@ -86,7 +87,8 @@ def loop_response(gains: Gains, loop: str, params: Params, omega, *, dt: float =
     z = jnp.exp(1j * w * dt)
     n = Ad.shape[0]
     eye = jnp.eye(n, dtype=z.dtype)
-    res = jax.vmap(lambda zz: jnp.linalg.solve(zz * eye - Ad, Bd.astype(z.dtype)))(z)
+    # no LAPACK here (jaxemu.linsolve says why): the batched kernels were seen to deadlock
+    res = linsolve.solve(z[:, None, None] * eye - Ad, Bd.astype(z.dtype))
     P = jnp.einsum("j,wjk->w", C[0].astype(z.dtype), res)
     zi = 1.0 / z
     return (k + kd * (1 - zi) / dt + ki * dt / (1 - zi)) * P
@@ -374,7 +376,10 @@ def margins_along(gains: Gains, rollout, params: Params, *, every: int = 10,
     sticks = (jnp.asarray(rollout.delta_coll)[idx], jnp.asarray(rollout.delta_roll)[idx])
     out = {"t": t[idx]}
     for loop in LOOPS:
-        f = jax.jit(jax.vmap(lambda x, c, r: grid_margins(gains, loop, params, dt=dt,
-                                                           omega=omega, x_h=x, sticks=(c, r))))
-        out[loop] = jax.tree_util.tree_map(np.asarray, f(x_h, *sticks))
+        # lax.map, not vmap: the discretisation (expm) and the spectral radius (eig) stay
+        # unbatched LAPACK calls (batched ones were seen to deadlock, `jaxemu.linsolve`)
+        f = jax.jit(lambda xs: jax.lax.map(
+            lambda a: grid_margins(gains, loop, params, dt=dt, omega=omega, x_h=a[0],
+                                   sticks=(a[1], a[2])), xs))
+        out[loop] = jax.tree_util.tree_map(np.asarray, f((x_h, *sticks)))
     return out

@@ -212,3 +212,13 @@ def test_drift_changes_only_the_helicopter_and_follows_its_ramp():
     np.testing.assert_allclose(float(xs.h), float(x.h[300]), rtol=0, atol=1e-10)
     # and the drift is seen: the same sticks through the constant plant end elsewhere
     assert abs(float(xc.h) - float(x.h[300])) > 1e-3
+
+
+def test_a_batched_adaptive_rollout_compiles_without_lapack():
+    """The estimator's 3x3 solve at every step of every scenario is `jaxemu.linsolve`'s, not a
+    batched LAPACK kernel (those were seen to deadlock XLA's 2-thread CPU pool)."""
+    traj = je.landing_trajectory(-100.0, 0.3, 10.0)
+    f = jax.jit(jax.vmap(lambda s: je.simulate(traj, G, P.replace(z_w=P.z_w * s), n_steps=20,
+                                               adapt="parameters", **OPTS).z_h))
+    hlo = f.lower(jnp.ones(4)).as_text()
+    assert "custom_call @lapack" not in hlo

@@ -148,3 +148,21 @@ def test_cli_refuses_what_has_no_loop_and_bad_files(tmp_path, case, capsys):
     assert not out.exists()
     if case in ("paper", "literal"):
         assert "feedback" in capsys.readouterr().err
+
+
+def test_the_margin_penalty_has_no_batched_lapack_call(params):
+    """Frequency responses use `jaxemu.linsolve` (no LAPACK); what LAPACK is left (the ZOH's
+    expm, the spectral radius's eig and its derivative) is unbatched: batched LAPACK kernels
+    were seen to deadlock XLA's 2-thread CPU pool."""
+    from jaxemu.stability import MarginRequirements, margin_penalty
+    req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
+    hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
+                  ).lower(je.default_gains("feedback")).as_text()
+    calls = [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+    assert any("geev" in ln for ln in calls)        # the test sees them (eig)
+    for ln in calls:
+        assert 'num_batch_dims = "0"' in ln, ln[:200]
+    # 2048 frequencies, no (complex) LAPACK solve over them: loop_response is linsolve's
+    hlo_l = jax.jit(lambda g: S.loop_response(g, "height", params, S.frequency_grid(0.01))
+                    ).lower(je.default_gains("feedback")).as_text()
+    assert "custom_call @lapack_c" not in hlo_l
