@@ -33,15 +33,19 @@ def solve(M, b):
     """
     M = jnp.asarray(M)
     b = jnp.asarray(b)
-    n = M.shape[-1]
-    if M.ndim < 2 or M.shape[-2] != n:
+    if M.ndim < 2 or M.shape[-2] != M.shape[-1]:
         raise ValueError(f"M must be (..., n, n), got shape {M.shape}")
+    if b.ndim < 1:
+        raise ValueError(f"b must be (n,) or (..., n, k), got shape {b.shape}")
+    n = M.shape[-1]
     vec = b.ndim == 1
     if vec:
         b = b[..., None]
     if b.shape[-2] != n:
         raise ValueError(f"b must have {n} rows, got shape {b.shape}")
     dtype = jnp.result_type(M, b)
+    if not jnp.issubdtype(dtype, jnp.inexact):            # integers: solve in floating point
+        dtype = jnp.result_type(float)
     batch = jnp.broadcast_shapes(M.shape[:-2], b.shape[:-2])
     A = jnp.concatenate([jnp.broadcast_to(M, batch + M.shape[-2:]).astype(dtype),
                          jnp.broadcast_to(b, batch + b.shape[-2:]).astype(dtype)], axis=-1)

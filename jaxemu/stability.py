@@ -376,10 +376,15 @@ def margins_along(gains: Gains, rollout, params: Params, *, every: int = 10,
     sticks = (jnp.asarray(rollout.delta_coll)[idx], jnp.asarray(rollout.delta_roll)[idx])
     out = {"t": t[idx]}
     for loop in LOOPS:
-        # lax.map, not vmap: the discretisation (expm) and the spectral radius (eig) stay
-        # unbatched LAPACK calls (batched ones were seen to deadlock, `jaxemu.linsolve`)
-        f = jax.jit(lambda xs: jax.lax.map(
-            lambda a: grid_margins(gains, loop, params, dt=dt, omega=omega, x_h=a[0],
-                                   sticks=(a[1], a[2])), xs))
-        out[loop] = jax.tree_util.tree_map(np.asarray, f((x_h, *sticks)))
+        f = jax.jit(lambda x, s: _margins_at_samples(gains, loop, params, x, s, dt, omega))
+        out[loop] = jax.tree_util.tree_map(np.asarray, f(x_h, sticks))
     return out
+
+
+def _margins_at_samples(gains, loop, params, x_h, sticks, dt, omega):
+    """`grid_margins` at each of a batch of linearisation points (x_h, sticks), by lax.map,
+    not vmap: the discretisation (expm) and the spectral radius (eig) stay unbatched LAPACK
+    calls (batched ones were seen to deadlock the CPU pool, `jaxemu.linsolve`)."""
+    return jax.lax.map(lambda a: grid_margins(gains, loop, params, dt=dt, omega=omega,
+                                              x_h=a[0], sticks=(a[1], a[2])),
+                       (x_h, *sticks))

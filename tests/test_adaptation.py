@@ -222,3 +222,16 @@ def test_a_batched_adaptive_rollout_compiles_without_lapack():
                                                adapt="parameters", **OPTS).z_h))
     hlo = f.lower(jnp.ones(4)).as_text()
     assert "custom_call @lapack" not in hlo
+
+
+@pytest.mark.parametrize("adapt", ["disturbance", "parameters"])
+def test_the_composed_margin_penalty_keeps_lapack_unbatched(adapt):
+    """The adaptive loops' 22-state solves run one frequency at a time (lax.map): every LAPACK
+    call of the penalty's gradient is unbatched (batched ones deadlocked the CPU pool)."""
+    from jaxemu.stability import MarginRequirements, margin_penalty
+    req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
+    hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, P, req, options={"adapt": adapt}))
+                  ).lower(G).as_text()
+    calls = [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+    assert any("getrf" in ln for ln in calls)
+    assert all('num_batch_dims = "0"' in ln for ln in calls), [c[:120] for c in calls]

@@ -33,15 +33,38 @@ def test_broadcasts_one_matrix_against_many_right_hand_sides(x64):
                                rtol=1e-12)
 
 
-def test_unit_circle_resolvent_in_float32():
-    """The use in the margins: (zI - A)^-1 B with |z| = 1 and A near an integrator."""
+def test_unit_circle_resolvent_in_float32_is_as_accurate_as_lapack():
+    """The use in the margins: (zI - A)^-1 B with |z| = 1 down to w dt = 1e-6 and A with an
+    eigenvalue at exactly 1 (an integrator): float32 elimination within 4x complex64 LAPACK's
+    error (the error is the rounding of z and A to complex64, not the solver)."""
     rng = np.random.default_rng(1)
-    A = np.diag([0.9999, 0.95, 0.5, -0.3]) + 0.05 * rng.normal(size=(4, 4))
-    z = np.exp(1j * np.geomspace(1e-4, np.pi, 64))
+    A = np.diag([1.0, 0.995, 0.5, -0.3])
+    A[0, 1:] = 0.05 * rng.normal(size=3)            # upper triangular: eigenvalue 1 stays
+    A[1:, 1:] += 0.02 * rng.normal(size=(3, 3))
+    z = np.exp(1j * np.geomspace(1e-6, np.pi, 256))
     M = z[:, None, None] * np.eye(4) - A
-    ref = np.linalg.solve(M, np.ones((64, 4, 1)))[..., 0]
-    got = np.asarray(solve(jnp.asarray(M, jnp.complex64), jnp.ones(4, jnp.float32)))
-    np.testing.assert_allclose(got, ref, rtol=2e-3)
+    ref = np.linalg.solve(M, np.ones((256, 4, 1)))[..., 0]
+    M32 = jnp.asarray(M, jnp.complex64)
+    got = np.asarray(solve(M32, jnp.ones(4, jnp.float32)))
+    lap = np.asarray(jnp.linalg.solve(M32, jnp.ones((256, 4, 1), jnp.float32)))[..., 0]
+    err = np.abs(got - ref) / np.abs(ref).max(axis=-1, keepdims=True)
+    err_lapack = np.abs(lap - ref) / np.abs(ref).max(axis=-1, keepdims=True)
+    assert np.all(err <= 4 * err_lapack + 1e-6), (err.max(), err_lapack.max())
+
+
+def test_complex_gradient_matches_jnp_linalg(x64):
+    rng = np.random.default_rng(4)
+    M = rng.normal(size=(3, 4, 4)) + 1j * rng.normal(size=(3, 4, 4))
+    M[:, 0, 0] = 0.0                                  # the first pivot is a row swap
+    b = rng.normal(size=(4, 1))
+    f = lambda M: jnp.sum(jnp.abs(solve(M, b)) ** 2)
+    g = lambda M: jnp.sum(jnp.abs(jnp.linalg.solve(M, jnp.broadcast_to(b, (3, 4, 1)))) ** 2)
+    np.testing.assert_allclose(jax.grad(f)(M), jax.grad(g)(M), rtol=1e-9)
+
+
+def test_integer_input_is_solved_in_floating_point():
+    x = solve(np.array([[2, 1], [1, 3]]), np.array([1, 2]))
+    np.testing.assert_allclose(np.asarray(x), [0.2, 0.6], rtol=1e-6)
 
 
 def test_gradient_matches_jnp_linalg_and_finite_differences(x64):
@@ -75,3 +98,7 @@ def test_bad_shapes_raise():
         solve(jnp.ones((3, 2)), jnp.ones(3))
     with pytest.raises(ValueError, match="rows"):
         solve(jnp.eye(3), jnp.ones(4))
+    with pytest.raises(ValueError, match="n, n"):
+        solve(jnp.ones(3), jnp.ones(3))
+    with pytest.raises(ValueError, match="b must be"):
+        solve(jnp.eye(3), jnp.float32(1.0))

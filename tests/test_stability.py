@@ -154,6 +154,7 @@ def test_the_margin_penalty_has_no_batched_lapack_call(params):
     """Frequency responses use `jaxemu.linsolve` (no LAPACK); what LAPACK is left (the ZOH's
     expm, the spectral radius's eig and its derivative) is unbatched: batched LAPACK kernels
     were seen to deadlock XLA's 2-thread CPU pool."""
+    import re
     from jaxemu.stability import MarginRequirements, margin_penalty
     req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
     hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
@@ -165,4 +166,19 @@ def test_the_margin_penalty_has_no_batched_lapack_call(params):
     # 2048 frequencies, no (complex) LAPACK solve over them: loop_response is linsolve's
     hlo_l = jax.jit(lambda g: S.loop_response(g, "height", params, S.frequency_grid(0.01))
                     ).lower(je.default_gains("feedback")).as_text()
-    assert "custom_call @lapack_c" not in hlo_l
+    assert not re.search(r"custom_call @lapack_[cz]", hlo_l)
+
+
+def test_margins_along_a_rollout_keep_lapack_unbatched(params):
+    """margins_along's samples go through lax.map: expm and eig unbatched (jaxemu.linsolve)."""
+    r = je.simulate(je.landing_trajectory(-30.0, 0.2, 4.0), je.default_gains("feedback"),
+                    params, mode="feedback", n_steps=40)
+    idx = np.arange(0, 40, 10)
+    x_h = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[idx], r.helicopter)
+    sticks = (jnp.asarray(r.delta_coll)[idx], jnp.asarray(r.delta_roll)[idx])
+    hlo = jax.jit(lambda x, s: S._margins_at_samples(je.default_gains("feedback"), "height",
+                                                      params, x, s, 0.01, None)
+                  ).lower(x_h, sticks).as_text()
+    calls = [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+    assert any("geev" in ln for ln in calls)
+    assert all('num_batch_dims = "0"' in ln for ln in calls)

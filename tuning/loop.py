@@ -308,7 +308,9 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
         scales = np.asarray(prev["checkpoint"]["scales"], float)
     else:
         # the curvature of the tracking loss alone: the margin penalty is zero or dominant
-        # at the start, and its curvature says nothing of the size of a gain's effect
+        # at the start, and its curvature says nothing of the size of a gain's effect (and
+        # under hessian_diagonal's vmap its expm/eig/lax.map solves would become batched
+        # LAPACK calls, which were seen to deadlock the CPU pool: jaxemu.linsolve)
         st = {**_static(cfg, train), "margins": None}
         scales = curvature_scales(
             None, start, cfg.mode,
