@@ -37,6 +37,14 @@ out["vmap_simulate_first_s"], out["vmap_simulate_run_s"] = clock(
     jax.jit(lambda t: je.tracking_errors(jax.vmap(lambda x: je.simulate(x, g, p, n_steps=n))(t)).max_ez), trb)
 loss = lambda g: batch_loss(g, trb, p, LossConfig(), mode="paper", n_steps=n, options={})[0]
 out["grad_first_s"], out["grad_run_s"] = clock(jax.jit(jax.value_and_grad(loss)), g)
+# the inversions along the spacecraft's simulated loop (nested jvps: trace-bound compiles)
+gf = je.default_gains("feedback")
+sc = dict(mode="feedback", reference="spacecraft", inversion="coupled")
+out["spacecraft_first_s"], out["spacecraft_run_s"] = clock(
+    lambda t: je.simulate(t, gf, p, **sc).z_h, tr1)
+dv = je.divert_landing(-60.0, 14.0, 20.0, 4.0) if tf == 10.0 else je.divert_landing(-1.0, 1.0, 0.5, 0.2)
+out["position_first_s"], out["position_run_s"] = clock(
+    lambda t: je.simulate(t, gf, p, track="position", **sc).z_h, dv)
 print(json.dumps(out))
 """
 
@@ -51,13 +59,15 @@ def main(argv=None) -> int:
     r = subprocess.run([sys.executable, "-c", _CHILD, str(tf), str(B)], capture_output=True,
                        text=True, env={**os.environ, "PYTHONPATH": root}, check=True)
     d = json.loads(r.stdout.strip().splitlines()[-1])
-    for k in ("simulate", "vmap_simulate", "grad"):
+    for k in ("simulate", "vmap_simulate", "grad", "spacecraft", "position"):
         d[k + "_compile_s"] = d[k + "_first_s"] - d[k + "_run_s"]
     print(f"{d['steps']} steps, batch {d['batch']} (fresh process; import {d['import_s']:.2f} s)")
     print(f"{'':>26} {'first call s':>12} {'run s':>8} {'compile s':>10}")
     for k, label in (("simulate", "simulate (one trajectory)"),
                      ("vmap_simulate", "jit(vmap(simulate))+errors"),
-                     ("grad", "value_and_grad of the loss")):
+                     ("grad", "value_and_grad of the loss"),
+                     ("spacecraft", "reference=spacecraft"),
+                     ("position", "track=position (divert)")):
         print(f"{label:>26} {d[k + '_first_s']:>12.2f} {d[k + '_run_s']:>8.3f} "
               f"{d[k + '_compile_s']:>10.2f}")
     print("wrote", write_results("compile", d, a.smoke))

@@ -89,11 +89,17 @@ def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linea
     dh = lambda z, s: sc(field(z, s)).h
     d2h = along(dh)
     theta = lambda z, s: _theta(dh(z, s), d2h(z, s), sc(z).phi, model, inversion)
-    dtheta = along(theta)
-    d2theta = along(dtheta)
+    th, dth, d2th = _lie_012(theta, x_s, t, field)
     fx = sc(field(x_s, t))
-    return (_coll(theta(x_s, t), dtheta(x_s, t), d2theta(x_s, t), model),
-            _roll(fx.phi, fx.p, model))
+    return _coll(th, dth, d2th, model), _roll(fx.phi, fx.p, model)
+
+
+def _lie_012(g, z, s, field):
+    """g, its first and its second Lie derivative along `field` at (z, s), from one nested
+    jvp (the primal outputs carry the lower orders: one trace instead of one per order)."""
+    first = lambda z, s: jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))
+    (g0, g1), (_, g2) = jax.jvp(first, (z, s), (field(z, s), jnp.ones_like(s)))
+    return g0, g1, g2
 
 
 def spacecraft_reference_sticks(x_s, t, params: Params, controller, model: Params,
@@ -152,7 +158,6 @@ def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
         gamma = model.m_h * (d2h(z, s) + model.g_h - model.z_w * dh(z, s)) / jnp.cos(phi_t(z, s))
         return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
 
-    dtheta, dphi = along(theta), along(phi_t)
-    d2theta, d2phi = along(dtheta), along(dphi)
-    return (_coll(theta(x_s, t), dtheta(x_s, t), d2theta(x_s, t), model),
-            _roll(dphi(x_s, t), d2phi(x_s, t), model), phi_t(x_s, t))
+    (th, ph), (dth, dph), (d2th, d2ph) = _lie_012(lambda z, s: (theta(z, s), phi_t(z, s)),
+                                                  x_s, t, field)
+    return _coll(th, dth, d2th, model), _roll(dph, d2ph, model), ph
