@@ -42,7 +42,7 @@ gf = je.default_gains("feedback")
 sc = dict(mode="feedback", reference="spacecraft", inversion="coupled")
 out["spacecraft_first_s"], out["spacecraft_run_s"] = clock(
     lambda t: je.simulate(t, gf, p, **sc).z_h, tr1)
-dv = je.divert_landing(-60.0, 14.0, 20.0, 4.0) if tf == 10.0 else je.divert_landing(-1.0, 1.0, 0.5, 0.2)
+dv = je.divert_landing(-60.0, 14.0, 20.0, 4.0) if tf == 10.0 else je.divert_landing(-5.0, 4.5, 0.5, 0.5)
 out["position_first_s"], out["position_run_s"] = clock(
     lambda t: je.simulate(t, gf, p, track="position", **sc).z_h, dv)
 print(json.dumps(out))
