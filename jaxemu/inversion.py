@@ -82,23 +82,23 @@ def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linea
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
 
-    def along(g):
-        """d/dt of g(z(t), t) along the closed loop."""
-        return lambda z, s: jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))[1]
-
     dh = lambda z, s: sc(field(z, s)).h
-    d2h = along(dh)
+    d2h = lambda z, s: _jvp_along(dh, field, z, s)[1]
     theta = lambda z, s: _theta(dh(z, s), d2h(z, s), sc(z).phi, model, inversion)
     th, dth, d2th = _lie_012(theta, x_s, t, field)
     fx = sc(field(x_s, t))
     return _coll(th, dth, d2th, model), _roll(fx.phi, fx.p, model)
 
 
+def _jvp_along(g, field, z, s):
+    """(g, d/dt g) of g(z(t), t) along the closed loop dz/dt = field(z, t) at (z, s)."""
+    return jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))
+
+
 def _lie_012(g, z, s, field):
     """g, its first and its second Lie derivative along `field` at (z, s), from one nested
     jvp (the primal outputs carry the lower orders: one trace instead of one per order)."""
-    first = lambda z, s: jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))
-    (g0, g1), (_, g2) = jax.jvp(first, (z, s), (field(z, s), jnp.ones_like(s)))
+    (g0, g1), (_, g2) = _jvp_along(lambda z, s: _jvp_along(g, field, z, s), field, z, s)
     return g0, g1, g2
 
 
@@ -141,12 +141,10 @@ def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
 
-    def along(g):
-        return lambda z, s: jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))[1]
-
     dh = lambda z, s: sc(field(z, s)).h
     dy = lambda z, s: sc(field(z, s)).y
-    d2h, d2y = along(dh), along(dy)
+    d2h = lambda z, s: _jvp_along(dh, field, z, s)[1]
+    d2y = lambda z, s: _jvp_along(dy, field, z, s)[1]
 
     def phi_t(z, s):
         t_h = d2h(z, s) + model.g_h - model.z_w * dh(z, s)

@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-from .adaptation import ADAPTS, as_adapt_gains
-
 import numpy as np
+
+from .adaptation import ADAPTS, as_adapt_gains
 
 __all__ = ["MODES", "INVERSIONS", "REFERENCES", "TRACKS", "OPTIONS", "STATIC_OPTIONS",
            "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL", "check_mode", "check_inversion",

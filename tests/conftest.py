@@ -17,6 +17,12 @@ jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
+def lapack_calls(hlo: str) -> list[str]:
+    """The LAPACK custom calls of a lowered program's text (`jax.jit(f).lower(...).as_text()`);
+    each line carries its `num_batch_dims` (batched ones were seen to deadlock the CPU pool)."""
+    return [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+
+
 @pytest.fixture
 def x64():
     """Run the test in float64 (the default elsewhere is float32)."""

@@ -13,6 +13,8 @@ from jaxemu import composed, stability
 from jaxemu.adaptation import as_adapt_gains
 from jaxemu.metrics import Status
 
+from conftest import lapack_calls
+
 pytestmark = pytest.mark.usefixtures("x64")
 
 P = je.paper_params()
@@ -221,7 +223,7 @@ def test_a_batched_adaptive_rollout_compiles_without_lapack():
     f = jax.jit(jax.vmap(lambda s: je.simulate(traj, G, P.replace(z_w=P.z_w * s), n_steps=20,
                                                adapt="parameters", **OPTS).z_h))
     hlo = f.lower(jnp.ones(4)).as_text()
-    assert "custom_call @lapack" not in hlo
+    assert not lapack_calls(hlo)
 
 
 @pytest.mark.parametrize("adapt", ["disturbance", "parameters"])
@@ -232,6 +234,6 @@ def test_the_composed_margin_penalty_keeps_lapack_unbatched(adapt):
     req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
     hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, P, req, options={"adapt": adapt}))
                   ).lower(G).as_text()
-    calls = [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+    calls = lapack_calls(hlo)
     assert any("getrf" in ln for ln in calls)
     assert all('num_batch_dims = "0"' in ln for ln in calls), [c[:120] for c in calls]

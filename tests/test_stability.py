@@ -12,6 +12,8 @@ import jaxemu as je
 from jaxemu import stability as S
 from jaxemu.margins import main
 
+from conftest import lapack_calls
+
 GAIN_SETS = [je.default_gains("feedback"), je.Gains(0.06, 0.035, 0.01, 1.0, 0.2, 0.5, 0, 0),
              je.Gains(0.25, 0.09, 0.2, 4.0, 0.7, 2.0, 0, 0)]
 
@@ -159,7 +161,7 @@ def test_the_margin_penalty_has_no_batched_lapack_call(params):
     req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
     hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
                   ).lower(je.default_gains("feedback")).as_text()
-    calls = [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+    calls = lapack_calls(hlo)
     assert any("geev" in ln for ln in calls)        # the test sees them (eig)
     for ln in calls:
         assert 'num_batch_dims = "0"' in ln, ln[:200]
@@ -179,6 +181,6 @@ def test_margins_along_a_rollout_keep_lapack_unbatched(params):
     hlo = jax.jit(lambda x, s: S._margins_at_samples(je.default_gains("feedback"), "height",
                                                       params, x, s, 0.01, None)
                   ).lower(x_h, sticks).as_text()
-    calls = [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+    calls = lapack_calls(hlo)
     assert any("geev" in ln for ln in calls)
     assert all('num_batch_dims = "0"' in ln for ln in calls)
