@@ -4,7 +4,7 @@
     python -m benchmarks.identify [--smoke] [--logs 3] [--seconds 60]
 
 Synthesizes the logs (a helicopter 10 % off the paper's constants, the hover-hold pilot and
-the default excitation, `jaxemu.excitation`), then runs `jaxemu.identification.identify`
+the default excitation, `jaxemu.analysis.excitation`), then runs `jaxemu.analysis.identification.identify`
 twice in one process with a persistent XLA compilation cache in a fresh directory: the first
 call compiles and runs, the second finds every program in the cache, so it times the solve
 alone and first - second is the compile. The peer, measured in the same run, is one forward
@@ -38,8 +38,8 @@ def main(argv=None) -> int:
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     import jaxemu as je
-    from jaxemu.excitation import synthesize_flight
-    from jaxemu.identification import identify
+    from jaxemu.analysis.excitation import synthesize_flight
+    from jaxemu.analysis.identification import identify
     p0 = je.paper_params()
     truth = p0.replace(**{k: getattr(p0, k) * v for k, v in TRUTH.items()})
     logs = [synthesize_flight(truth, seconds=a.seconds, key=jax.random.PRNGKey(s),

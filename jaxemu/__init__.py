@@ -2,43 +2,44 @@
 
 Both plants and the emulation layer of "A Testbed for Mars Precision Landing Experiments by
 Emulating Spacecraft Dynamics on a Model Helicopter" as pure JAX components composed into one
-`lax.scan` (`jaxemu.engine`): `jit`, `vmap` and `grad` go through the whole closed loop. See
+`lax.scan` (`jaxemu.engine.loop`): `jit`, `vmap` and `grad` go through the whole closed loop. See
 SPEC.md / README. The flat API below re-exports the submodules' public names; no name shadows
 a submodule.
 """
-from .components import component, static, check_finite
-from .options import MODES, INVERSIONS, REFERENCES, OPTIONS
-from .params import Params, paper_params, mars_params, validate_params
-from .integrate import rk4_step
-from .trajectory import (Trajectory, landing_trajectory, paper_trial, TRIAL_1, TRIAL_2,
+from .core.components import component, static, check_finite
+from .core.options import MODES, INVERSIONS, REFERENCES, OPTIONS
+from .core.params import Params, paper_params, mars_params, validate_params
+from .core.integrate import rk4_step
+from .control.trajectory import (Trajectory, landing_trajectory, paper_trial, TRIAL_1, TRIAL_2,
                          HeightSample, RollSample, HeldTrajectory)
-from .spacecraft import (SpacecraftState, SpacecraftOutput, Spacecraft, spacecraft_dynamics,
+from .plants.spacecraft import (SpacecraftState, SpacecraftOutput, Spacecraft, spacecraft_dynamics,
                          spacecraft_init, spacecraft_step, spacecraft_advance, thrust_to_wrench,
                          wrench_to_thrust, clip_thrust, spacecraft_acceleration_z)
-from .helicopter import (HelicopterState, Sticks, Wind, HelicopterInput, Helicopter,
+from .plants.helicopter import (HelicopterState, Sticks, Wind, HelicopterInput, Helicopter,
                          helicopter_dynamics, helicopter_init, helicopter_step, rotor_thrust,
                          transfer_functions)
-from .controller import (TrajectoryController, FunctionController, trajectory_controller,
+from .control.controller import (TrajectoryController, FunctionController, trajectory_controller,
                          as_controller, closed_loop_field, LoopPoint)
-from .disturbance import NoDisturbance, GustsAndNoise, DisturbanceSample, PlantDrift
-from .emulator import (Gains, default_gains, emulator_scalings, EmulatorState, EmulatorInput,
+from .plants.disturbance import NoDisturbance, GustsAndNoise, DisturbanceSample, PlantDrift
+from .emulation.emulator import (Gains, default_gains, emulator_scalings, EmulatorState, EmulatorInput,
                        EmulatorOutput, PIDState, emulator_init, emulator_step)
-from .inversion import (reference_sticks, theta_reference, field_reference_sticks,
+from .emulation.inversion import (reference_sticks, theta_reference, field_reference_sticks,
                         spacecraft_reference_sticks)
-from .sticklaw import StickLaw, StickLawInput
-from .metrics import TrackingErrors, Status, status_name, tracking_errors, DIVERGE_POSITION, DIVERGE_ROLL
-from .observers import Rollout, SaveRollout, SaveMetrics, SaveEvery, StepRecord
-from .engine import ClosedLoop, LoopState, rollout
-from .simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
-from .scenarios import Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
-from .divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
+from .emulation.layer import StickLaw, StickLawInput
+from .engine.metrics import TrackingErrors, Status, status_name, tracking_errors, DIVERGE_POSITION, DIVERGE_ROLL
+from .engine.observers import Rollout, SaveRollout, SaveMetrics, SaveEvery, StepRecord
+from .engine.loop import ClosedLoop, LoopState, rollout
+from .engine.simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
+from .scenarios.landing import Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
+from .scenarios.divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
                      sample_diverts, landing_report, read_scenarios)
-from .guidance import DivertGuidance
-from .options import TRACKS, LateralGains, DEFAULT_LATERAL
-from .linear import LinearModel, linearize
-from .stability import loop_margins, MarginRequirements
+from .control.guidance import DivertGuidance
+from .core.options import TRACKS, LateralGains, DEFAULT_LATERAL
+from .analysis.linear import LinearModel, linearize
+from .analysis.stability import loop_margins
+from .analysis.requirements import MarginRequirements
 from .montecarlo import MonteCarloResult, monte_carlo, summarise_metrics
-from .adaptation import ADAPTS, AdaptGains, DEFAULT_ADAPT
-from .identification import identify, Identification
+from .emulation.adaptation import ADAPTS, AdaptGains, DEFAULT_ADAPT
+from .analysis.identification import identify, Identification
 
 __version__ = "0.2.0"

@@ -97,7 +97,7 @@ def tuner(tmp: str) -> dict:
 
 
 def identification() -> dict:
-    from jaxemu.excitation import Excitation, synthesize_flight
+    from jaxemu.analysis.excitation import Excitation, synthesize_flight
     p = je.paper_params()
     truth = p.replace(k12=p.k12 * 0.9, k13=p.k13 * 1.1, z_w=p.z_w * 1.2)
     log = synthesize_flight(truth, seconds=12.0, key=jax.random.PRNGKey(5),

@@ -1,4 +1,4 @@
-"""Adaptive emulation (jaxemu.adaptation): convergence of the parameter estimates to the
+"""Adaptive emulation (jaxemu.emulation.adaptation): convergence of the parameter estimates to the
 plant's constants, projection, freezing, adapt="none" unchanged, the composed loop's
 margins, finite-difference gradients through the adaptive loop, drifting plants."""
 import dataclasses
@@ -10,8 +10,8 @@ import pytest
 
 import jaxemu as je
 from jaxemu import composed, stability
-from jaxemu.adaptation import as_adapt_gains
-from jaxemu.metrics import Status
+from jaxemu.emulation.adaptation import as_adapt_gains
+from jaxemu.engine.metrics import Status
 
 from conftest import lapack_calls
 
@@ -202,7 +202,7 @@ def test_drift_changes_only_the_helicopter_and_follows_its_ramp():
     # step, with the drifted constants and the recorded sticks
     res = je.simulate(traj, G, P, disturbance=d, **OPTS)
     x = res.helicopter
-    from jaxemu.helicopter import HelicopterState, Sticks, helicopter_step
+    from jaxemu.plants.helicopter import HelicopterState, Sticks, helicopter_step
     xs = xc = HelicopterState(*(np.asarray(v)[0] for v in x))
     step = jax.jit(lambda x, u, p: helicopter_step(x, u, p, dt=0.01)[0])
     for kk in range(300):
@@ -217,7 +217,7 @@ def test_drift_changes_only_the_helicopter_and_follows_its_ramp():
 
 
 def test_a_batched_adaptive_rollout_compiles_without_lapack():
-    """The estimator's 3x3 solve at every step of every scenario is `jaxemu.linsolve`'s, not a
+    """The estimator's 3x3 solve at every step of every scenario is `jaxemu.core.linsolve`'s, not a
     batched LAPACK kernel (those were seen to deadlock XLA's 2-thread CPU pool)."""
     traj = je.landing_trajectory(-100.0, 0.3, 10.0)
     f = jax.jit(jax.vmap(lambda s: je.simulate(traj, G, P.replace(z_w=P.z_w * s), n_steps=20,
@@ -230,7 +230,7 @@ def test_a_batched_adaptive_rollout_compiles_without_lapack():
 def test_the_composed_margin_penalty_keeps_lapack_unbatched(adapt):
     """The adaptive loops' 22-state solves run one frequency at a time (lax.map): every LAPACK
     call of the penalty's gradient is unbatched (batched ones deadlocked the CPU pool)."""
-    from jaxemu.stability import MarginRequirements, margin_penalty
+    from jaxemu.analysis.requirements import MarginRequirements, margin_penalty
     req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
     hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, P, req, options={"adapt": adapt}))
                   ).lower(G).as_text()

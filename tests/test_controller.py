@@ -72,7 +72,7 @@ def test_stateful_controller_equals_a_numpy_loop(x64, params, mode):
 
 
 def test_two_instances_share_one_compiled_program(params):
-    from jaxemu.simulation import _simulate_jit
+    from jaxemu.engine.simulation import _simulate_jit
     tr = je.landing_trajectory(-20.0, 0.1, 1.0)
     g = je.default_gains("feedback")
     run = lambda c: je.simulate(tr, g, params, mode="feedback", controller=c)

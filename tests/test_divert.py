@@ -11,7 +11,7 @@ import pytest
 
 import jaxemu as je
 from benchmarks.peers import _f_helicopter, _f_spacecraft, _rk4
-from jaxemu.divert import DivertRanges, divert_grid, landing_report
+from jaxemu.scenarios.divert import DivertRanges, divert_grid, landing_report
 
 G = je.default_gains("feedback")
 POS = dict(mode="feedback", reference="spacecraft", inversion="coupled", track="position")
@@ -128,7 +128,7 @@ def test_feasibility_rule_and_bad_scenarios(params):
 
 
 def _gains(tmp_path):
-    from jaxemu.gainsfile import write_gains_file
+    from jaxemu.io.gainsfile import write_gains_file
     p = str(tmp_path / "g.json")
     write_gains_file(p, "feedback", G, {k: v for k, v in POS.items() if k != "mode"})
     return p
@@ -167,7 +167,7 @@ def test_evaluate_writes_cases_and_rollouts_that_replay(tmp_path):
     # --save-rollouts also with today's --cases files
     cases_csv = tmp_path / "c.csv"
     cases_csv.write_text("z0,phi0,tf\n-40,0.2,5\n")
-    from jaxemu.gainsfile import write_gains_file
+    from jaxemu.io.gainsfile import write_gains_file
     today = str(tmp_path / "today.json")          # today's landings with today's options
     write_gains_file(today, "feedback", G, {})
     assert main([today, "--cases", str(cases_csv), "--save-rollouts",
@@ -195,7 +195,7 @@ def test_evaluate_refuses_a_bad_row_and_writes_nothing(tmp_path, capsys, content
 
 
 def test_tune_and_monte_carlo_on_diverts(tmp_path):
-    from jaxemu.montecarlo import main as mc_main
+    from jaxemu.cli.montecarlo import main as mc_main
     from tuning.tune import main as tune_main
     out = str(tmp_path / "d.json")
     assert tune_main(["--mode", "feedback", "--reference", "spacecraft", "--track", "position",

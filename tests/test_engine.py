@@ -101,8 +101,8 @@ def test_no_function_shadows_a_submodule():
         mod = importlib.import_module(f"jaxemu.{info.name}")
         if hasattr(je, info.name):
             assert getattr(je, info.name) is mod, info.name
-    import jaxemu.simulation
-    assert isinstance(jaxemu.simulation, types.ModuleType)
+    import jaxemu.engine.simulation
+    assert isinstance(jaxemu.engine.simulation, types.ModuleType)
 
 
 @pytest.mark.parametrize("kw, exc, match", [

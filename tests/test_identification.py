@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu.excitation import Excitation, synthesize_flight
-from jaxemu.flightlog import FlightLogError, read_log, write_log
-from jaxemu.identification import DEFAULT_FREE, identify, output_error, prepare_segments
-from jaxemu.paramsfile import load_params_file, write_params_file
-from jaxemu.spread import spread_from_file
+from jaxemu.analysis.excitation import Excitation, synthesize_flight
+from jaxemu.io.flightlog import FlightLogError, read_log, write_log
+from jaxemu.analysis.identification import DEFAULT_FREE, identify, output_error, prepare_segments
+from jaxemu.io.paramsfile import load_params_file, write_params_file
+from jaxemu.scenarios.spread import spread_from_file
 
 P0 = je.paper_params()
 OFF = {"act_a1": 1.2, "act_a0": 0.8, "act_b0": 0.85, "k_nl": 1.2, "z_w": 0.8, "y_v": 1.2,
@@ -121,7 +121,7 @@ def test_bad_logs_exit_2_naming_file_and_row_and_write_nothing(tmp_path, capsys,
 
 
 def test_the_params_file_round_trips_into_tune_evaluate_and_montecarlo(tmp_path, capsys):
-    from jaxemu.montecarlo import main as mc_main
+    from jaxemu.cli.montecarlo import main as mc_main
     from tuning.evaluate import main as ev_main
     from tuning.identify import main as id_main
     from tuning.tune import main as tune_main

@@ -7,7 +7,7 @@ import pytest
 import scipy.signal
 
 import jaxemu as je
-from jaxemu.linear import linearize, step_jacobians, to_control, to_scipy, zoh
+from jaxemu.analysis.linear import linearize, step_jacobians, to_control, to_scipy, zoh
 
 ROLLED = je.HelicopterState(40.0, -2.0, 0.4, 0.1, 0.12, 0.3, 5.0, 1.5)
 
@@ -45,7 +45,7 @@ def test_hover_linearisation_is_eq8_and_eq9(x64, params):
             assert G[i_y, i_u] == pytest.approx(np.polyval(num, s) / np.polyval(den, s),
                                                 rel=1e-10)
     # hover is a trim point
-    x0, u0 = je.linear.hover_trim("helicopter", params)
+    x0, u0 = je.analysis.linear.hover_trim("helicopter", params)
     dx = je.helicopter_dynamics(x0, u0, params)
     assert max(abs(float(v)) for v in dx) < 1e-12
 

@@ -1,11 +1,11 @@
-"""jaxemu.linsolve.solve against numpy.linalg.solve (LAPACK), its gradient against finite
+"""jaxemu.core.linsolve.solve against numpy.linalg.solve (LAPACK), its gradient against finite
 differences and jnp.linalg.solve's, and jit(vmap(grad)) composition."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxemu.linsolve import solve
+from jaxemu.core.linsolve import solve
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 8])

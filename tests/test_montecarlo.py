@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu.montecarlo import ScenarioDist, main, mars_dist, monte_carlo
+from jaxemu.montecarlo import ScenarioDist, mars_dist, monte_carlo
+from jaxemu.cli.montecarlo import main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHORT = ScenarioDist(z0=(-40.0, -15.0), tf=(3.0, 4.0))     # 400-step scenarios: fast tests

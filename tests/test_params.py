@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu.params import FIELDS
+from jaxemu.core.params import FIELDS
 
 
 def test_paper_constants_and_derived_values(params):

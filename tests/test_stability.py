@@ -102,7 +102,7 @@ def test_margins_along_a_rollout_are_the_hover_loop_scaled_by_cos_phi(x64, param
 
 
 def _gains_file(tmp_path, mode, gains, name="g.json"):
-    from jaxemu.gainsfile import write_gains_file
+    from jaxemu.io.gainsfile import write_gains_file
     p = str(tmp_path / name)
     write_gains_file(p, mode, gains, {})
     return p
@@ -153,11 +153,11 @@ def test_cli_refuses_what_has_no_loop_and_bad_files(tmp_path, case, capsys):
 
 
 def test_the_margin_penalty_has_no_batched_lapack_call(params):
-    """Frequency responses use `jaxemu.linsolve` (no LAPACK); what LAPACK is left (the ZOH's
+    """Frequency responses use `jaxemu.core.linsolve` (no LAPACK); what LAPACK is left (the ZOH's
     expm, the spectral radius's eig and its derivative) is unbatched: batched LAPACK kernels
     were seen to deadlock XLA's 2-thread CPU pool."""
     import re
-    from jaxemu.stability import MarginRequirements, margin_penalty
+    from jaxemu.analysis.requirements import MarginRequirements, margin_penalty
     req = MarginRequirements(6.0, 45.0, 2.0, 0.03)
     hlo = jax.jit(jax.grad(lambda g: margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
                   ).lower(je.default_gains("feedback")).as_text()
@@ -172,7 +172,7 @@ def test_the_margin_penalty_has_no_batched_lapack_call(params):
 
 
 def test_margins_along_a_rollout_keep_lapack_unbatched(params):
-    """margins_along's samples go through lax.map: expm and eig unbatched (jaxemu.linsolve)."""
+    """margins_along's samples go through lax.map: expm and eig unbatched (jaxemu.core.linsolve)."""
     r = je.simulate(je.landing_trajectory(-30.0, 0.2, 4.0), je.default_gains("feedback"),
                     params, mode="feedback", n_steps=40)
     idx = np.arange(0, 40, 10)

@@ -272,8 +272,9 @@ def test_paper_protocol_freezes_the_other_gains_with_multi_transform(tmp_path):
 
 
 def test_adapt_tunes_its_numbers_with_their_own_scales_and_the_file_reproduces_them(tmp_path):
-    from jaxemu.adaptation import TUNABLE
-    from tuning.loop import _adaptation_scales, merged_numeric, split_tree, start_tree
+    from jaxemu.emulation.adaptation import TUNABLE
+    from tuning.loop import _adaptation_scales, split_tree, start_tree
+    from tuning.loss import merged_numeric
     opts = {"reference": "spacecraft", "inversion": "coupled", "adapt": "parameters",
             "adapt_gains": {"tau_forget": 3.0, "r_span": 0.2}}
     cfg = TuneConfig(mode="feedback", options=opts)

@@ -9,7 +9,7 @@ import jax
 import numpy as np
 
 import jaxemu as je
-from jaxemu.scenarios import Ranges, feasible
+from jaxemu.scenarios.landing import Ranges, feasible
 
 __all__ = ["Ranges", "default_ranges", "feasible", "random_batch", "grid_batch",
            "heldout_batch", "read_cases", "as_arrays", "divert_batch", "heldout_diverts"]
@@ -18,7 +18,7 @@ __all__ = ["Ranges", "default_ranges", "feasible", "random_batch", "grid_batch",
 def default_ranges(mode: str) -> Ranges:
     """`feedback`: z0 in [-300, -30] m, phi0 in [-pi/5, pi/5], tf in [8, 20] s. `paper` and
     `literal` (the paper's setting): tf = 10 s, z0 in [-200, -50] m."""
-    je.options.check_mode(mode)
+    je.core.options.check_mode(mode)
     if mode == "feedback":
         return Ranges()
     return Ranges(z0=(-200.0, -50.0), tf=(10.0, 10.0))
@@ -101,9 +101,9 @@ def read_cases(path: str) -> je.Trajectory:
 
 
 def divert_batch(key, n: int, ranges) -> "je.DivertLanding":
-    """`n` divert landings drawn from `ranges` (`jaxemu.divert.sample_diverts`), all
+    """`n` divert landings drawn from `ranges` (`jaxemu.scenarios.divert.sample_diverts`), all
     feasible, deterministic for a given key."""
-    from jaxemu.divert import sample_diverts
+    from jaxemu.scenarios.divert import sample_diverts
     if n < 1:
         raise ValueError(f"batch size must be >= 1, got {n}")
     return sample_diverts(key, np.arange(n), ranges)
@@ -111,5 +111,5 @@ def divert_batch(key, n: int, ranges) -> "je.DivertLanding":
 
 def heldout_diverts(ranges, shape=(4, 4, 3, 4)) -> "je.DivertLanding":
     """The default held-out divert set: cell centres of a grid over `ranges`."""
-    from jaxemu.divert import divert_grid
+    from jaxemu.scenarios.divert import divert_grid
     return divert_grid(ranges, shape)

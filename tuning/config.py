@@ -6,9 +6,9 @@ import dataclasses
 import math
 
 import jaxemu as je
-from jaxemu.options import check_mode, check_options, options_diff
-from jaxemu.divert import DivertRanges
-from jaxemu.stability import MarginRequirements
+from jaxemu.core.options import check_mode, check_options, options_diff
+from jaxemu.scenarios.divert import DivertRanges
+from jaxemu.analysis.requirements import MarginRequirements
 
 from .batches import default_ranges
 from .loss import LossConfig
@@ -31,7 +31,7 @@ class TuneConfig:
     "cvar": draw a fresh batch each step (key fold_in(seed, step)) with the plant constants
     perturbed as in `jaxemu.ScenarioDist` (nominal emulator model) and minimise the mean or
     the CVaR at level `alpha` of the per-trajectory losses. margins: `MarginRequirements`
-    (feedback mode only): the loss adds margin_weight times `jaxemu.stability.margin_penalty`
+    (feedback mode only): the loss adds margin_weight times `jaxemu.analysis.stability.margin_penalty`
     of the nominal model's loops, at hover and at the heave gain cos(max |phi0|) of the most
     rolled landing of the ranges. scenario: "landing" (trajectories over `ranges`) or
     "divert" (divert landings over `divert_ranges`, SPEC 11: reference="spacecraft"). With
@@ -123,11 +123,11 @@ class TuneConfig:
         """The plants' (and the emulator's) Params of this run."""
         if self.model is None:
             return je.paper_params()
-        from jaxemu.paramsfile import params_from_json
+        from jaxemu.io.paramsfile import params_from_json
         return params_from_json(self.model["params"])
 
     def identified_spread(self):
-        from jaxemu.spread import spread_from_file
+        from jaxemu.scenarios.spread import spread_from_file
         return spread_from_file({**self.model, "params": self.params()})
 
     @property

@@ -23,10 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxemu as je
-from jaxemu.divert import DivertLanding, landing_report, read_scenarios
-from jaxemu.gainsfile import GainsFileError, read_gains_file
-from jaxemu.jsonio import write_json_atomic
-from jaxemu.options import OPTIONS
+from jaxemu.scenarios.divert import DivertLanding, landing_report, read_scenarios
+from jaxemu.io.gainsfile import GainsFileError, read_gains_file
+from jaxemu.core.jsonio import write_json_atomic
+from jaxemu.core.options import OPTIONS
 
 from .batches import Ranges, default_ranges, heldout_batch, heldout_diverts, read_cases
 
@@ -138,7 +138,7 @@ def summarise(res: dict) -> dict:
 def _default_cases(gf):
     cfg = gf.get("config", {})
     if cfg.get("scenario") == "divert":
-        from jaxemu.divert import DivertRanges
+        from jaxemu.scenarios.divert import DivertRanges
         return heldout_diverts(DivertRanges.from_dict(cfg["divert_ranges"]))
     ranges = Ranges.from_dict(cfg["ranges"]) if "ranges" in cfg else default_ranges(gf["mode"])
     return heldout_batch(ranges)
@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.float64:
         jax.config.update("jax_enable_x64", True)
-    from jaxemu.paramsfile import ParamsFileError, load_params_file
+    from jaxemu.io.paramsfile import ParamsFileError, load_params_file
     try:
         gf = read_gains_file(args.file)
         params = load_params_file(args.params)["params"] if args.params else je.paper_params()

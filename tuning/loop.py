@@ -14,19 +14,19 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxemu as je
-from jaxemu.gainsfile import (GainsFileError, decode_tree, encode_tree, gains_payload,
+from jaxemu.io.gainsfile import (GainsFileError, decode_tree, encode_tree, gains_payload,
                               read_gains_file, versions, write_json_atomic)
 
-from jaxemu.stability import margin_penalty
+from jaxemu.analysis.requirements import margin_penalty
 
 from .batches import divert_batch, grid_batch, heldout_diverts, random_batch
 from .config import TuneConfig
-from .loss import batch_loss
+from .loss import batch_loss, merged_numeric
 from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvature_scales,
                     from_theta, guarded_step, hessian_diagonal, make_optimizer, step_size,
                     to_theta)
 
-__all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree", "merged_numeric"]
+__all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree"]
 
 
 def training_batch(cfg: TuneConfig):
@@ -45,7 +45,7 @@ def training_batch(cfg: TuneConfig):
 def start_tree(cfg: TuneConfig):
     """What is tuned, at its start: the `Gains` (default_gains(mode)), and with
     track="position" also the lateral gains ({"gains": ..., "lateral_gains": ...}), with
-    adapt != "none" also the adaptation numbers `jaxemu.adaptation.TUNABLE` of that mode
+    adapt != "none" also the adaptation numbers `jaxemu.emulation.adaptation.TUNABLE` of that mode
     ({..., "adapt_gains": {name: value}})."""
     gains = je.default_gains(cfg.mode)
     adapt = cfg.options.get("adapt", "none")
@@ -53,10 +53,10 @@ def start_tree(cfg: TuneConfig):
         return gains
     tree = {"gains": gains}
     if cfg.track == "position":
-        lat = je.options.as_lateral_gains(cfg.options.get("lateral_gains"))
+        lat = je.core.options.as_lateral_gains(cfg.options.get("lateral_gains"))
         tree["lateral_gains"] = je.LateralGains(*(float(v) for v in lat))
     if adapt != "none":
-        from jaxemu.adaptation import TUNABLE, as_adapt_gains
+        from jaxemu.emulation.adaptation import TUNABLE, as_adapt_gains
         ag = as_adapt_gains(cfg.options.get("adapt_gains"))
         tree["adapt_gains"] = {f: float(getattr(ag, f)) for f in TUNABLE[adapt]}
     return tree
@@ -67,15 +67,6 @@ def split_tree(tree):
     if isinstance(tree, je.Gains):
         return tree, {}
     return tree["gains"], {k: v for k, v in tree.items() if k != "gains"}
-
-
-def merged_numeric(options: dict, numeric: dict) -> dict:
-    """The tuned numeric options over the configured ones: a tuned adapt_gains dict holds the
-    tuned fields only, the configured one (if any) the rest."""
-    out = dict(numeric)
-    if "adapt_gains" in out and isinstance(options.get("adapt_gains"), dict):
-        out["adapt_gains"] = {**options["adapt_gains"], **out["adapt_gains"]}
-    return out
 
 
 def _adaptation_scales(start, scales):
@@ -174,13 +165,13 @@ def robust_batch(cfg: TuneConfig, step: int, params):
     """The fresh uncertain batch of `step`: trajectories from cfg.ranges (or divert landings
     from cfg.divert_ranges) and perturbed plant constants (`jaxemu.ScenarioDist`'s default
     spreads), from fold_in(seed, step)."""
-    from jaxemu.scenarios import ScenarioDist, perturbed_params, sample_scenarios
+    from jaxemu.scenarios.landing import ScenarioDist, perturbed_params, sample_scenarios
     r = cfg.ranges
     dist = ScenarioDist(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax)
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
     if cfg.scenario == "divert":
-        from jaxemu.divert import sample_diverts
+        from jaxemu.scenarios.divert import sample_diverts
         traj = sample_diverts(jax.random.fold_in(key, 1), jnp.arange(cfg.batch),
                               cfg.divert_ranges)
     else:
@@ -257,7 +248,7 @@ def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, 
     options = {**cfg.options, **{k: {f: float(x) for f, x in as_dict(v).items()}
                                  for k, v in numeric.items()}}
     if "adapt_gains" in options:          # the file records every adaptation number
-        from jaxemu.adaptation import as_adapt_gains
+        from jaxemu.emulation.adaptation import as_adapt_gains
         options["adapt_gains"] = {f: float(x) for f, x in
                                   as_adapt_gains(options["adapt_gains"])._asdict().items()}
     ckpt = {"step": step, "stage": stage, "done": done, "theta": encode_tree(state.theta),
@@ -283,7 +274,7 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
     interruption would. wrap_value_and_grad: a function wrapping the jitted value-and-grad (for
     tests that plant a failure). params: the plants' (and the emulator's) constants (default
     cfg.params(): the config's model, else `paper_params()`). controller: replaces Eq. 6 in every training rollout (any controller of
-    `jaxemu.controller`; not stored in the file: pass it again on resume). Returns the final
+    `jaxemu.control.controller`; not stored in the file: pass it again on resume). Returns the final
     payload. Ctrl-C or SIGTERM during the steps writes a checkpoint and raises
     KeyboardInterrupt; before the first step nothing is written.
     """
@@ -310,7 +301,7 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
         # the curvature of the tracking loss alone: the margin penalty is zero or dominant
         # at the start, and its curvature says nothing of the size of a gain's effect (and
         # under hessian_diagonal's vmap its expm/eig/lax.map solves would become batched
-        # LAPACK calls, which were seen to deadlock the CPU pool: jaxemu.linsolve)
+        # LAPACK calls, which were seen to deadlock the CPU pool: jaxemu.core.linsolve)
         st = {**_static(cfg, train), "margins": None}
         scales = curvature_scales(
             None, start, cfg.mode,

@@ -2,7 +2,7 @@
 `checkpoint` segments), so its memory does not grow with the horizon but for one carry a
 segment.
 
-Per trajectory (`jaxemu.metrics`' means over its valid samples and input steps):
+Per trajectory (`jaxemu.engine.metrics`' means over its valid samples and input steps):
     mse_ez / z_scale^2 + mse_ephi / phi_scale^2 + effort * mse_stick_rate
       + saturation * mse_excess
 with track="position" the roll term is the lateral one, mse_ey / y_scale^2 (the roll mismatch
@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 
 import jaxemu as je
-from jaxemu.options import OPTIONS
+from jaxemu.core.options import OPTIONS
 
-__all__ = ["LossConfig", "LossAux", "trajectory_losses", "reduce_batch", "batch_loss",
+__all__ = ["LossConfig", "LossAux", "trajectory_losses", "reduce_batch", "batch_loss", "merged_numeric",
            "checkpoint_segment"]
 
 
@@ -90,6 +90,15 @@ def checkpoint_segment(n_steps: int) -> int | None:
     return None if n_steps <= 256 else int(math.ceil(math.sqrt(n_steps)))
 
 
+def merged_numeric(options: dict, numeric: dict) -> dict:
+    """The tuned numeric options over the configured ones: a tuned adapt_gains dict holds the
+    tuned fields only, the configured one (if any) the rest."""
+    out = dict(numeric)
+    if "adapt_gains" in out and isinstance(options.get("adapt_gains"), dict):
+        out["adapt_gains"] = {**options["adapt_gains"], **out["adapt_gains"]}
+    return out
+
+
 def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: LossConfig, *,
                mode: str, n_steps: int, options: dict, model: je.Params | None = None,
                params_batched: bool = False, controller=None, checkpoint="auto",
@@ -98,10 +107,9 @@ def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: Lo
     The batch runs under `vmap`; with `params_batched=True`, `params` carries one set per
     trajectory along the same leading axis (robust tuning over model uncertainty), while
     `model` (default: nominal `params`) stays unbatched. `controller` replaces Eq. 6 (any
-    controller of `jaxemu.controller`); `checkpoint` is the rematerialisation segment
+    controller of `jaxemu.control.controller`); `checkpoint` is the rematerialisation segment
     ("auto": `checkpoint_segment(n_steps)`). `numeric`: numeric simulate options given as
     traced values (track_weight, lateral_gains), e.g. while they are tuned."""
-    from .loop import merged_numeric
     opts = {**OPTIONS, **options, **merged_numeric(options, numeric or {})}
     if params_batched and model is None:
         raise ValueError("params_batched=True needs an unbatched nominal model")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 import jaxemu as je
-from jaxemu.plots import plot_rollout
+from jaxemu.io.plots import plot_rollout
 
-from jaxemu.gainsfile import decode_tree
+from jaxemu.io.gainsfile import decode_tree
 
 from .batches import heldout_batch, heldout_diverts
 from .evaluate import evaluate_cases, summarise
@@ -81,11 +81,11 @@ def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=
     gain times cos(phi_h) (the roll loop does not change), so the range is covered by 21
     scales in [cos(max_roll), 1]. With the config's requirements: whether all are met.
     `options` (default cfg.options): with adapt != "none" the loops include the adaptation
-    (`jaxemu.composed`; the heave-gain scale then acts on the PID's gains only)."""
+    (`jaxemu.analysis.composed`; the heave-gain scale then acts on the PID's gains only)."""
     import math
     from jaxemu.margins import margins_report, to_json
-    from jaxemu.composed import margins_with_options
-    from jaxemu.stability import _scaled
+    from jaxemu.analysis.composed import margins_with_options
+    from jaxemu.analysis.requirements import scaled_loop
     params = je.paper_params() if params is None else params
     options = cfg.options if options is None else options
     hover = margins_report(gains, params, cfg.dt, options=options)
@@ -97,7 +97,7 @@ def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=
     if max_roll is not None:
         worst = {}
         for s in np.linspace(math.cos(max_roll), 1.0, 21):
-            m = margins_with_options(_scaled(gains, "height", s), "height", params,
+            m = margins_with_options(scaled_loop(gains, "height", s), "height", params,
                                      options=options, dt=cfg.dt)
             if req is not None:
                 ok &= req.met(m)
@@ -146,8 +146,8 @@ def format_margins(by_name: dict) -> str:
 
 
 def plot_loss(history, path: str, title: str, stage_break: int | None = None) -> str:
-    from jaxemu.plots import _mpl, _save
-    plt = _mpl()
+    from jaxemu.io.plots import pyplot, save_figure
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.semilogy(np.arange(1, len(history) + 1), history, lw=1.5, label="training loss")
     if stage_break:
@@ -157,7 +157,7 @@ def plot_loss(history, path: str, title: str, stage_break: int | None = None) ->
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    return _save(plt, fig, path, "")
+    return save_figure(plt, fig, path, "")
 
 
 def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None,
@@ -165,8 +165,8 @@ def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None,
     params = je.paper_params() if params is None else params
     opts = dict(cfg.options if options is None else options)
     if cfg.scenario == "divert":
-        from jaxemu.divert import DivertLanding
-        from jaxemu.plots import plot_divert
+        from jaxemu.scenarios.divert import DivertLanding
+        from jaxemu.io.plots import plot_divert
         ld = DivertLanding(**case)
         r = je.simulate(ld, gains, params, mode=cfg.mode, **opts)
         e = je.tracking_errors(r)

@@ -18,8 +18,8 @@ import jax
 import numpy as np
 
 import jaxemu as je
-from jaxemu.gainsfile import GainsFileError, load_gains_file
-from jaxemu.jsonio import write_json_atomic
+from jaxemu.io.gainsfile import GainsFileError, load_gains_file
+from jaxemu.core.jsonio import write_json_atomic
 
 from .batches import heldout_diverts
 
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
         write_json_atomic(a.json_out, {"gains_file": a.gains, **res})
         print("wrote", a.json_out)
     if a.plot:
-        from jaxemu.plots import plot_tradeoff
+        from jaxemu.io.plots import plot_tradeoff
         print("wrote", plot_tradeoff(res["weights"], res["max_ey"], res["max_ephi"], a.plot,
                                      f"position/attitude compromise, {len(landings.tf)} "
                                      f"held-out diverts ({a.gains})"))

@@ -17,14 +17,14 @@ import sys
 import jax
 
 import jaxemu as je
-from jaxemu.gainsfile import GainsFileError, read_gains_file
-from jaxemu.jsonio import write_json_atomic
+from jaxemu.io.gainsfile import GainsFileError, read_gains_file
+from jaxemu.core.jsonio import write_json_atomic
 
 from .batches import default_ranges
 from .config import PROTOCOLS, TuneConfig
 from .loop import robust_batch, training_batch, tune
 from .loss import LossConfig
-from jaxemu.stability import MarginRequirements
+from jaxemu.analysis.requirements import MarginRequirements
 
 __all__ = ["TuneConfig", "tune", "training_batch", "robust_batch", "main", "PROTOCOLS"]
 
@@ -71,7 +71,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                          "tunes the lateral gains too; needs --mode feedback --reference "
                          "spacecraft)")
     ap.add_argument("--adapt", choices=("none", "disturbance", "parameters"), default=d("none"),
-                    help="adaptive emulation (jaxemu.adaptation): disturbance observers, or "
+                    help="adaptive emulation (jaxemu.emulation.adaptation): disturbance observers, or "
                          "online estimates of z_w, the thrust constant and the actuator gain; "
                          "its bandwidths / forgetting / prior are tuned with the gains")
     ap.add_argument("--track-weight", type=float, default=d(1.0),
@@ -133,7 +133,7 @@ def _config_from_args(a) -> TuneConfig:
                                  a.min_delay_margin)
     model = None
     if a.params:
-        from jaxemu.paramsfile import load_params_file, payload_to_json
+        from jaxemu.io.paramsfile import load_params_file, payload_to_json
         pf = load_params_file(a.params)
         model = {k: v for k, v in payload_to_json(pf).items()
                  if k in ("params", "free", "std", "correlation")}

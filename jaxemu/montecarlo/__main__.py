@@ -1,6 +1,6 @@
-"""`python -m jaxemu.montecarlo ...` (see `jaxemu.montecarlo.cli`)."""
+"""`python -m jaxemu.montecarlo ...` (see `jaxemu.cli.montecarlo`)."""
 import sys
 
-from .cli import main
+from ..cli.montecarlo import main
 
 sys.exit(main())

@@ -26,7 +26,7 @@ import warnings
 
 import numpy as np
 
-from ..jsonio import write_atomic, write_json_atomic
+from ..core.jsonio import write_atomic, write_json_atomic
 from .runner import MonteCarloResult, monte_carlo, summarise_metrics
 
 __all__ = ["CampaignError", "CampaignWarning", "run_campaign", "chunk_path", "read_chunk",

@@ -1,7 +1,7 @@
 """Vectorised Monte-Carlo of the emulation error, in chunks (memory does not grow with n) and
 sharded over the local devices.
 
-Scenario i is drawn from `jax.random.fold_in(key, i)` alone (`jaxemu.scenarios`), so results
+Scenario i is drawn from `jax.random.fold_in(key, i)` alone (`jaxemu.scenarios.landing`), so results
 do not depend on the chunk size or on the number of devices. Each scenario is one call of the
 rollout engine with the metrics-only observer: `params` is the nominal plant, each scenario
 perturbs its own copy and the emulator keeps the nominal `model`, so model error shows up as
@@ -19,18 +19,18 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ..components import check_finite
-from ..controller import as_controller
-from ..disturbance import GustsAndNoise, PlantDrift
-from ..emulator import Gains
-from ..engine import rollout
-from ..observers import SaveMetrics
-from ..divert import landing_report, sample_diverts
-from ..options import OPTIONS, check_mode, check_options, check_positive_int, split_options
-from ..params import Params, paper_params, validate_params
-from ..scenarios import UNCERTAIN, ScenarioDist, perturbed_params, sample_scenarios
-from ..simulation import landing_loop
-from ..trajectory import landing_trajectory
+from ..core.components import check_finite
+from ..control.controller import as_controller
+from ..plants.disturbance import GustsAndNoise, PlantDrift
+from ..emulation.emulator import Gains
+from ..engine.loop import rollout
+from ..engine.observers import SaveMetrics
+from ..scenarios.divert import landing_report, sample_diverts
+from ..core.options import OPTIONS, check_mode, check_options, check_positive_int, split_options
+from ..core.params import Params, paper_params, validate_params
+from ..scenarios.landing import UNCERTAIN, ScenarioDist, perturbed_params, sample_scenarios
+from ..engine.simulation import landing_loop
+from ..control.trajectory import landing_trajectory
 
 __all__ = ["METRICS", "MonteCarloResult", "monte_carlo", "summarise_metrics", "worst",
            "run_scenarios"]
@@ -168,7 +168,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains`,
     `adapt`, `adapt_gains` are `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
     `DivertRanges` to draw divert landings from (SPEC 11) instead of trajectories; `drift`: a
-    `DriftRanges` of time-varying helicopters (`jaxemu.disturbance.PlantDrift`); `controller` replaces Eq. 6 as in `simulate`. `chunk`
+    `DriftRanges` of time-varying helicopters (`jaxemu.plants.disturbance.PlantDrift`); `controller` replaces Eq. 6 as in `simulate`. `chunk`
     scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
     axis; `progress(done, n)` is called after each chunk. `first` lets several processes
     (hosts) share one global stream: process i runs `first = i * n` and the union equals one
@@ -194,7 +194,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist() if dist is None else dist).check()
     if drift is not None:
-        from ..scenarios import DriftRanges
+        from ..scenarios.landing import DriftRanges
         if not isinstance(drift, DriftRanges):
             raise TypeError(f"drift must be a jaxemu.DriftRanges, got {type(drift).__name__}")
         drift.check()

@@ -1,0 +1,170 @@
+"""Linearisation of the composed step (stick law + helicopter) at hover, loop by loop: the
+loops of SPEC section 13 with whatever the stick law carries besides the PID (the
+adaptation's observers or estimator, beyond SPEC).
+
+At hover (both crafts at rest at the same altitude, phi = 0, the spacecraft on its hover
+thrust, every state of the stick law at its converged hover value: PID error 0, observers
+and filters at rest, parameter estimates at their converged value 1, which the linearisation
+holds: `_HOLD_LAW`) the step is linearised by `jax.jacfwd` with the loop broken at the
+helicopter's stick input of one channel (the other channel closed):
+
+    x_k+1 = A x_k + B u_k,   y_k = C x_k     (u: the stick the helicopter gets,
+                                              y: the stick the law commands)
+
+so L(z) = -C (zI - A)^-1 B and the closed loop is A + B C (u = y). The helicopter's lateral
+states and the emulator's double integral are held (they neither see nor drive these loops,
+and their integrators would read as marginal closed-loop poles). For adapt="none" this
+reproduces `stability.loop_response` (tested).
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..emulation.adaptation import as_adapt_gains, converged_at_rest
+from ..control.controller import LoopPoint, TrajectoryController, closed_loop_field
+from ..emulation.emulator import Gains
+from ..plants.helicopter import HelicopterState, Sticks, helicopter_step
+from ..core.options import DEFAULT_LATERAL, OPTIONS
+from ..core.params import Params
+from ..plants.spacecraft import SpacecraftState
+from ..emulation.layer import StickLaw, StickLawInput
+from ..control.trajectory import landing_trajectory
+from .stability import frequency_grid, loop_margins, margins_from_response, margins_of, spectral_radius
+
+__all__ = ["composed_loop", "composed_response", "composed_margins", "composed_grid_margins",
+           "margins_with_options"]
+
+_HOLD_H = ("y", "v_y")
+#: The stick law's states held in the linearisation, per adapt mode: the emulator's double
+#: integral (i1, i2: it neither sees nor drives the loops), the states a mode does not use,
+#: and for "parameters" the estimates and their information (frozen: in hover
+#: the freezing rule holds them; a frozen-parameter analysis, sound while the forgetting
+#: time is long against the loops' crossovers of 5-15 rad/s, which it does not constrain).
+_HOLD_LAW = {"none": ("i1", "i2"),
+             "disturbance": ("i1", "i2", "r", "b", "R", "ex", "filt"),
+             "parameters": ("i1", "i2", "r", "b", "R", "ex", "obs_h", "obs_phi")}
+
+
+def _law(gains: Gains, params: Params, options: dict, dt: float, desired):
+    o = {**OPTIONS, **options}
+    ag = as_adapt_gains(o["adapt_gains"])
+    return StickLaw(gains, params, desired if o["reference"] == "desired" else None,
+                    track_weight=o["track_weight"], adapt_gains=ag, mode="feedback",
+                    inversion=o["inversion"], reference=o["reference"], track="attitude",
+                    adapt=o["adapt"], saturate=False, dt=dt)
+
+
+def composed_loop(gains: Gains, loop: str, params: Params, *, options: dict | None = None,
+                  dt: float = 0.01, h0: float = 100.0):
+    """(A, B, C) of `loop` ("height" | "roll") at hover (module docstring); JAX arrays,
+    differentiable in gains and params."""
+    if loop not in ("height", "roll"):
+        raise ValueError(f"loop must be 'height' or 'roll', got {loop!r}")
+    from ..core.options import split_options
+    static, numeric = split_options({} if options is None else dict(options))
+    return _composed_loop(gains, params, numeric, loop=loop, static=static, dt=dt, h0=h0)
+
+
+@functools.partial(jax.jit, static_argnames=("loop", "static", "dt", "h0"))
+def _composed_loop(gains, params, numeric, *, loop, static, dt, h0):
+    options = {**dict(static), **numeric}
+    dtype = jnp.result_type(float)
+    z = jnp.zeros((), dtype)
+    hover = landing_trajectory(-h0, 0.0, 10.0, zf=-h0)
+    law = _law(gains, params, options, dt, hover)
+    ctrl = TrajectoryController(hover)
+    x_s = SpacecraftState(z + h0, z, z, z, z, z)
+    f = 0.5 * params.m_s * params.g_s + z
+    trim = params.act_a0 * params.theta_hover / params.act_b0 + z
+    x_h = HelicopterState(z + h0, z, z, z, params.theta_hover + z, z, z, z)
+    s0 = law.init(x_s, x_h, params)
+    started = lambda t: jax.tree_util.tree_map(
+        lambda a: jnp.ones_like(a) if a.dtype == bool else a, t)
+    s0 = s0._replace(emulator=started(s0.emulator))
+    if law.adapt != "none":
+        s0 = s0._replace(adapt=converged_at_rest(s0.adapt, law.model))
+    paths = [jax.tree_util.keystr(pth) for pth, _ in jax.tree_util.tree_flatten_with_path(s0)[0]]
+    leaves, tdef = jax.tree_util.tree_flatten(s0)
+    real = [i for i, a in enumerate(leaves) if jnp.issubdtype(a.dtype, jnp.inexact)]
+    hold = _HOLD_LAW[law.adapt]
+    free_idx = [i for i in real if not any(paths[i].endswith("." + h) for h in hold)]
+    sizes = [int(np.prod(leaves[i].shape)) for i in free_idx]
+    keep_h = [i for i, n in enumerate(HelicopterState._fields) if n not in _HOLD_H]
+    field = closed_loop_field(ctrl, (), params, dt)
+    ch = 0 if loop == "height" else 1
+
+    def unpack(v):
+        xh = list(x_h)
+        for j, i in enumerate(keep_h):
+            xh[i] = v[j]
+        out, o = list(leaves), len(keep_h)
+        for i, n in zip(free_idx, sizes):
+            out[i] = v[o:o + n].reshape(leaves[i].shape)
+            o += n
+        return HelicopterState(*xh), jax.tree_util.tree_unflatten(tdef, out)
+
+    def pack(xh, s):
+        lv = jax.tree_util.tree_leaves(s)
+        return jnp.concatenate([jnp.stack([xh[i] for i in keep_h])]
+                               + [jnp.ravel(lv[i]) for i in free_idx])
+
+    def step(v, u):
+        xh, s = unpack(v)
+        inp = StickLawInput(z + 1.0, x_s, xh, f, f, field, LoopPoint(x_s, ()))
+        s1, out = law.step(s, inp, params)
+        cmd = jnp.stack([out.coll, out.roll])
+        applied = cmd.at[ch].set(trim * (1 - ch) + u)          # the broken channel: u
+        xh1, _ = helicopter_step(xh, Sticks(applied[0], applied[1]), params, dt=dt)
+        return pack(xh1, s1), cmd[ch] - trim * (1 - ch)
+
+    v0 = pack(x_h, s0)
+    A = jax.jacfwd(lambda v: step(v, 0.0)[0])(v0)
+    B = jax.jacfwd(lambda u: step(v0, u)[0])(z)[:, None]
+    C = jax.jacfwd(lambda v: step(v, 0.0)[1])(v0)[None, :]
+    return A, B, C
+
+
+def composed_response(gains, loop, params, omega, *, options=None, dt=0.01, ss=None):
+    """L(exp(j w dt)) = -C (zI - A)^-1 B of the composed loop at the frequencies omega."""
+    A, B, C = composed_loop(gains, loop, params, options=options, dt=dt) if ss is None else ss
+    z = jnp.exp(1j * jnp.asarray(omega) * dt)
+    eye = jnp.eye(A.shape[0], dtype=z.dtype)
+    # one unbatched LAPACK solve per frequency (lax.map, not vmap): batched LAPACK kernels
+    # were seen to deadlock the CPU thread pool (`jaxemu.core.linsolve` says why; its LAPACK-free
+    # solve is too slow to compile at n = 22). Under an outer vmap this is batched again.
+    res = jax.lax.map(lambda zz: jnp.linalg.solve(zz * eye - A, B.astype(z.dtype)), z)
+    return -jnp.einsum("j,wjk->w", C[0].astype(z.dtype), res)
+
+
+def composed_margins(gains, loop, params, *, options=None, dt=0.01) -> dict:
+    """SPEC 13's margins of the composed loop (refined crossings, `stability.margins_of`)."""
+    A, B, C = (np.asarray(m, float) for m in composed_loop(gains, loop, params,
+                                                           options=options, dt=dt))
+    poles = np.linalg.eigvals(A + B @ C)
+
+    def resp(w):
+        z = np.exp(1j * np.asarray(w) * dt)
+        return np.array([-(C @ np.linalg.solve(zz * np.eye(A.shape[0]) - A, B))[0, 0]
+                         for zz in z])
+    return margins_of(resp, poles, dt)
+
+
+def composed_grid_margins(gains, loop, params, *, options=None, dt=0.01, omega=None):
+    """`stability.grid_margins` of the composed loop (differentiable)."""
+    A, B, C = composed_loop(gains, loop, params, options=options, dt=dt)
+    w = jnp.asarray(frequency_grid(dt) if omega is None else omega)
+    L = composed_response(gains, loop, params, w, dt=dt, ss=(A, B, C))
+    return margins_from_response(L, w, spectral_radius(A + B @ C))
+
+
+def margins_with_options(gains, loop, params, *, options=None, dt=0.01) -> dict:
+    """The margins of `loop` for a gains file's options: `stability.loop_margins` (SPEC 13)
+    when adapt is "none", else the composed loop's (`composed_margins`)."""
+    if options is None or options.get("adapt", "none") == "none":
+        return loop_margins(gains, loop, params, dt=dt)
+    return composed_margins(gains, loop, params, options=options, dt=dt)

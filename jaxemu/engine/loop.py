@@ -1,0 +1,192 @@
+"""The rollout engine: one scan over the composed step of the closed loop (SPEC section 6)
+
+    controller -> thruster limits -> stick law (references, Eq. 10-16, PID) -> both plants
+
+with the disturbance feeding gusts, sensor noise and (`PlantDrift`) the helicopter's drifting
+constants, and an observer deciding what is kept
+(`jaxemu.engine.observers`). `ClosedLoop` is a pytree: its numbers are leaves and its structure
+(components' configuration, dt) is static, so new numbers never recompile.
+
+Order at step k: read both states; the controller gives the thrusts at t_k (clipped); the
+disturbance gives the wind and the sensor noise of step k; the stick law forms the sticks from
+the spacecraft state, the thrusts and the measured helicopter state; then both plants advance
+over [t_k, t_k + dt] with their inputs held, and every component's state is updated.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..core.components import component, static
+from ..control.controller import LoopPoint, closed_loop_field
+from ..plants.disturbance import NoDisturbance
+from ..plants.helicopter import Helicopter, HelicopterInput, HelicopterState, Sticks
+from .metrics import status_init, status_update, step_status
+from .observers import FinalSample, SaveRollout, StepRecord
+from ..core.params import Params
+from ..plants.spacecraft import Spacecraft, SpacecraftState, clip_thrust
+from ..emulation.layer import StickLaw, StickLawInput
+
+__all__ = ["ClosedLoop", "LoopState", "rollout", "segmented_scan"]
+
+
+class LoopState(NamedTuple):
+    """The state of every component of the loop."""
+    spacecraft: SpacecraftState
+    helicopter: HelicopterState
+    emulator: Any          # the stick law's state (EmulatorState)
+    controller: Any = ()   # the controller's (any pytree)
+    disturbance: Any = ()  # the disturbance's
+
+
+@component
+class ClosedLoop:
+    """One landing: the components and the initial condition.
+
+    controller: a controller object (`jaxemu.control.controller`); stick_law: `StickLaw`;
+    disturbance: `NoDisturbance` or `GustsAndNoise`; spacecraft, helicopter: the plants;
+    x_s0: the spacecraft's initial `SpacecraftState`; dh0 [m], dphi0 [rad]: the helicopter's
+    initial offset from it (both otherwise at rest, theta0 = theta_hover); n_own: the
+    landing's own number of steps round(tf/dt) (samples past it are not `valid`); desired:
+    the desired trajectory for z_d, phi_d and the guidance error (None: no desired one);
+    dt [s]: the step (static).
+    """
+
+    controller: Any
+    stick_law: StickLaw
+    x_s0: SpacecraftState
+    n_own: Any
+    desired: Any = None
+    disturbance: Any = NoDisturbance()
+    dh0: Any = 0.0
+    dphi0: Any = 0.0
+    spacecraft: Spacecraft = Spacecraft()
+    helicopter: Helicopter = Helicopter()
+    dt: float = static(0.01)
+
+    def init(self, params: Params, key=None) -> LoopState:
+        x_s = self.x_s0
+        x_h = self.helicopter.init(x_s.h + self.dh0, x_s.phi + self.dphi0, params)
+        x_h = x_h._replace(y=x_h.y + x_s.y)
+        dist = self.disturbance.init(key, params) if self.disturbance.needs_key else ()
+        return LoopState(x_s, x_h, self.stick_law.init(x_s, x_h, params),
+                         self.controller.init(x_s, params), dist)
+
+    def times(self, k):
+        """t_k = k dt [s] (SPEC section 6)."""
+        return jnp.asarray(k).astype(jnp.result_type(float)) * self.dt
+
+    def valid_state(self, k):
+        """State sample k belongs to the landing: k <= round(tf/dt)."""
+        return k <= self.n_own
+
+    def valid_input(self, k):
+        """Input step k acts over [t_k, t_k+1] inside the landing: k + 1 <= round(tf/dt)."""
+        return k + 1 <= self.n_own
+
+    def desired_at(self, t, x_s):
+        """(h_d, phi_d) at t; the spacecraft's own (h, phi) when there is no desired one."""
+        if self.desired is None:
+            return x_s.h, x_s.phi
+        return self.desired.height(t).h, self.desired.roll(t).phi
+
+    def step(self, state: LoopState, k, params: Params):
+        """(state at t_k, k) -> (state at t_k+1, StepRecord of step k)."""
+        t = self.times(k)
+        x_s, x_h = state.spacecraft, state.helicopter
+        c_state, thrust = self.controller.step(state.controller, t, x_s, params)
+        f1, f2 = clip_thrust(*thrust, params)
+        d_state, d = self.disturbance.step(state.disturbance, k, params)
+        meas = x_h if d is None else x_h._replace(h=x_h.h + d.noise_h, phi=x_h.phi + d.noise_phi)
+        field = point = None
+        if self.stick_law.reference == "spacecraft":
+            field = closed_loop_field(self.controller, state.controller, params, self.dt)
+            point = LoopPoint(x_s, state.controller)
+        e_state, out = self.stick_law.step(
+            state.emulator, StickLawInput(t, x_s, meas, f1, f2, field, point), params)
+        sticks = Sticks(out.coll, out.roll)
+        u_h = sticks if d is None else HelicopterInput(sticks, d.wind)
+        x_s1, _ = self.spacecraft.step(x_s, (f1, f2), params)
+        p_h = params
+        if d is not None and d.plant_scale is not None:      # a drifting helicopter
+            p_h = dataclasses.replace(params, c_atm=params.c_atm * d.plant_scale[0],
+                                      k_nl=params.k_nl * d.plant_scale[1])
+        x_h1, _ = self.helicopter.step(x_h, u_h, p_h)
+        h_d, phi_d = self.desired_at(t, x_s)
+        rec = StepRecord(k, t, x_s, x_h, f1, f2, out, h_d, phi_d, self.valid_state(k),
+                         self.valid_input(k))
+        return LoopState(x_s1, x_h1, e_state, c_state, d_state), rec
+
+    def final(self, state: LoopState, n: int) -> FinalSample:
+        t = self.times(n)
+        h_d, phi_d = self.desired_at(t, state.spacecraft)
+        return FinalSample(t, state.spacecraft, state.helicopter, h_d, phi_d,
+                           self.valid_state(n))
+
+
+def segmented_scan(body, carry, n: int, segment: int | None):
+    """lax.scan of `body(carry, None)` for n steps, or with `segment`: over rematerialised
+    segments of that many steps (`jax.checkpoint`), so a gradient stores one carry per segment
+    and recomputes inside. Nothing but the carry is scanned over (no per-step input array)."""
+    if segment is None or segment >= n:
+        return jax.lax.scan(body, carry, None, length=n)
+    nb, rest = divmod(n, segment)
+
+    @jax.checkpoint
+    def seg(c, _):
+        return jax.lax.scan(body, c, None, length=segment)
+
+    carry, ys = jax.lax.scan(seg, carry, None, length=nb)
+    ys = jax.tree_util.tree_map(lambda a: a.reshape((nb * segment,) + a.shape[2:]), ys)
+    if rest:
+        carry, ys_tail = jax.lax.scan(body, carry, None, length=rest)
+        ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), ys, ys_tail)
+    return carry, ys
+
+
+def rollout(loop: ClosedLoop, params: Params, n: int, *, key=None, observer=None,
+            checkpoint: int | None = None):
+    """Run `loop` for `n` steps (static) and return what `observer` keeps (default: the full
+    `Rollout`). Traceable: jit, vmap and grad go through it. `key` feeds the disturbance;
+    `checkpoint` rematerialises the scan in segments of that many steps (or strides). The
+    step index is carried, so memory does not grow with n unless the observer keeps samples."""
+    observer = SaveRollout() if observer is None else observer
+    dtype = jnp.result_type(float)
+    state0 = loop.init(params, key)
+
+    def one(carry):
+        state, status, acc, k = carry
+        state1, rec = loop.step(state, k, params)
+        eo = rec.sticks
+        code = step_status(rec.x_s, rec.x_h, rec.valid,
+                           (rec.f1, rec.f2, eo.coll, eo.roll, eo.excess), rec.valid_input,
+                           eo.estimate_bound)
+        return (state1, status_update(status, code, k), observer.update(acc, rec), k + 1), rec
+
+    def quiet(c, length):
+        """`length` steps that emit nothing."""
+        if length <= 0:
+            return c
+        return jax.lax.scan(lambda cc, _: (one(cc)[0], None), c, None, length=length)[0]
+
+    stride = observer.stride
+
+    def block(c, _):
+        c, rec = one(c)
+        return quiet(c, stride - 1), observer.emit(rec)
+
+    nblocks, rest = divmod(n, stride)
+    carry0 = (state0, status_init(), observer.init(dtype), jnp.zeros((), jnp.int32))
+    carry, ys = segmented_scan(block, carry0, nblocks, checkpoint)
+    if rest:                      # a last, shorter block (SaveEvery with k not dividing n)
+        carry, rec = one(carry)
+        carry = quiet(carry, rest - 1)
+        ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), ys,
+                                    observer.emit(rec))
+    last, status, acc, _ = carry
+    final = loop.final(last, n)
+    status = status_update(status, step_status(final.x_s, final.x_h, final.valid), n)
+    return observer.finish(acc, ys, final, status, n, loop)

@@ -1,0 +1,137 @@
+"""The gains file (SPEC section 9): one module reads and writes it, for the tuner, the
+evaluator, Monte-Carlo and every later command.
+
+    {"schema_version": 2,
+     "mode": "paper" | "literal" | "feedback",
+     "gains": {k_coll, kd_coll, ki_coll, k_roll, kd_roll, ki_roll, d, d1},   exactly these 8
+     "options": {simulate keyword: JSON value, ...},
+     ... anything else under other top-level keys (config, loss_history, checkpoint, ...)}
+
+so that `simulate(traj, Gains(**gains), params, mode=mode, **options)` reproduces the tuned
+system. Version 1 is the same layout without "schema_version" (files written before it was
+added) and is read as is; a newer version is refused with a message naming it. Files are
+written atomically (temporary file + fsync + os.replace).
+"""
+from __future__ import annotations
+
+import json
+import math
+import platform
+
+import jax
+import numpy as np
+
+from ..emulation.emulator import Gains
+from ..core.jsonio import write_json_atomic
+from ..core.options import MODES, check_options
+
+__all__ = ["SCHEMA_VERSION", "GainsFileError", "load_gains_file", "read_gains_file",
+           "write_gains_file", "gains_payload", "write_json_atomic", "encode_tree",
+           "decode_tree", "versions"]
+
+SCHEMA_VERSION = 2
+
+
+class GainsFileError(ValueError):
+    """An unreadable, incomplete or invalid gains file."""
+
+
+def versions() -> dict:
+    import optax
+    from .. import __version__
+    return {"jaxemu": __version__, "jax": jax.__version__, "optax": optax.__version__,
+            "numpy": np.__version__, "python": platform.python_version()}
+
+
+def encode_tree(tree) -> dict:
+    """Leaves of a pytree as exact JSON numbers (float32 values are exact in float64)."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return {"leaves": [np.asarray(x).tolist() for x in leaves],
+            "dtypes": [str(np.asarray(x).dtype) for x in leaves]}
+
+
+def decode_tree(enc: dict, template):
+    """Inverse of `encode_tree`, onto the structure of `template`."""
+    treedef = jax.tree_util.tree_structure(template)
+    if len(enc["leaves"]) != treedef.num_leaves:
+        raise GainsFileError("checkpoint does not match this optimiser's state")
+    leaves = [jax.numpy.asarray(np.asarray(v, dtype=dt)) for v, dt in
+              zip(enc["leaves"], enc["dtypes"])]
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def gains_payload(mode: str, gains: Gains, options: dict, **extra) -> dict:
+    """The file's content: schema version, mode, the 8 gains, the simulate options, extras."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    check_options(dict(options))
+    clash = sorted(set(extra) & {"schema_version", "mode", "gains", "options"})
+    if clash:
+        raise ValueError(f"extra keys {clash} would overwrite the gains file's own")
+    return {"schema_version": SCHEMA_VERSION, "mode": mode,
+            "gains": {k: float(v) for k, v in zip(Gains._fields, gains)},
+            "options": dict(options), **extra}
+
+
+def write_gains_file(path: str, mode: str, gains: Gains, options: dict, **extra) -> dict:
+    """Write a gains file atomically; returns the payload."""
+    payload = gains_payload(mode, gains, options, **extra)
+    write_json_atomic(path, payload)
+    return payload
+
+
+def load_gains_file(path: str) -> dict:
+    """Read and validate a gains file; the payload with "gains" as `Gains` and "options".
+
+    Raises GainsFileError (a ValueError) naming what is missing or wrong.
+    """
+    try:
+        with open(path) as f:
+            payload = json.load(f)
+    except OSError as e:
+        raise GainsFileError(f"cannot read gains file {path!r}: {e.strerror}") from None
+    except json.JSONDecodeError as e:
+        raise GainsFileError(f"gains file {path!r} is not valid JSON: {e.msg} "
+                             f"(line {e.lineno})") from None
+    if not isinstance(payload, dict):
+        raise GainsFileError(f"gains file {path!r} must hold a JSON object")
+    version = payload.get("schema_version", 1)
+    if isinstance(version, bool) or version not in (1, SCHEMA_VERSION):
+        raise GainsFileError(f"gains file {path!r} has schema_version {version!r}; this "
+                             f"jaxemu reads versions 1 to {SCHEMA_VERSION}")
+    for key in ("gains", "mode"):
+        if key not in payload:
+            raise GainsFileError(f"gains file {path!r} has no {key!r} entry")
+    g = payload["gains"]
+    if not isinstance(g, dict):
+        raise GainsFileError(f"gains file {path!r}: gains must be an object")
+    missing = [k for k in Gains._fields if k not in g]
+    if missing:
+        raise GainsFileError(f"gains file {path!r}: gains lack {missing}")
+    extra = sorted(set(g) - set(Gains._fields))
+    if extra:
+        raise GainsFileError(f"gains file {path!r}: unknown gains {extra}; exactly "
+                             f"{list(Gains._fields)}")
+    vals = []
+    for k in Gains._fields:
+        v = g[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise GainsFileError(f"gains file {path!r}: gain {k} must be a finite number, "
+                                 f"got {v!r}")
+        vals.append(float(v))
+    if payload["mode"] not in MODES:
+        raise GainsFileError(f"gains file {path!r}: mode must be one of {MODES}, "
+                             f"got {payload['mode']!r}")
+    options = payload.get("options", {})
+    if not isinstance(options, dict):
+        raise GainsFileError(f"gains file {path!r}: options must be an object")
+    try:
+        check_options(options)
+    except (ValueError, TypeError) as e:
+        raise GainsFileError(f"gains file {path!r}: {e}") from None
+    return {**payload, "gains": Gains(*vals), "options": options,
+            "schema_version": version}
+
+
+#: The same function under the tuner's name.
+read_gains_file = load_gains_file
