@@ -7,13 +7,13 @@ SPEC.md / README. The flat API below re-exports the submodules' public names; no
 a submodule.
 """
 from .core.components import component, static, check_finite
-from .core.options import MODES, INVERSIONS, REFERENCES, OPTIONS
+from .core.options import INVERSIONS, REFERENCES, OPTIONS, Options
 from .core.params import Params, paper_params, mars_params, validate_params
 from .core.integrate import rk4_step
 from .control.trajectory import (Trajectory, landing_trajectory, paper_trial, TRIAL_1, TRIAL_2,
                          HeightSample, RollSample, HeldTrajectory)
 from .plants.spacecraft import (SpacecraftState, SpacecraftOutput, Spacecraft, spacecraft_dynamics,
-                         spacecraft_init, spacecraft_step, spacecraft_advance, thrust_to_wrench,
+                         spacecraft_step, spacecraft_advance, thrust_to_wrench,
                          wrench_to_thrust, clip_thrust, spacecraft_acceleration_z)
 from .plants.helicopter import (HelicopterState, Sticks, Wind, HelicopterInput, Helicopter,
                          helicopter_dynamics, helicopter_init, helicopter_step, rotor_thrust,
@@ -21,16 +21,18 @@ from .plants.helicopter import (HelicopterState, Sticks, Wind, HelicopterInput, 
 from .control.controller import (TrajectoryController, FunctionController, trajectory_controller,
                          as_controller, closed_loop_field, LoopPoint)
 from .plants.disturbance import NoDisturbance, GustsAndNoise, DisturbanceSample, PlantDrift
-from .emulation.emulator import (Gains, default_gains, emulator_scalings, EmulatorState, EmulatorInput,
-                       EmulatorOutput, PIDState, emulator_init, emulator_step)
+from .emulation.emulator import (Gains, emulator_scalings, EmulatorState, EmulatorOutput,
+                                 PIDState, emulator_init)
+from .emulation.laws import (MODES, LawInput, PaperLaw, LiteralLaw, FeedbackLaw, LAWS,
+                             register_law, default_gains, make_law, EmulatorInput, emulator_step)
 from .emulation.inversion import (reference_sticks, theta_reference, field_reference_sticks,
                         spacecraft_reference_sticks)
-from .emulation.layer import StickLaw, StickLawInput
+from .emulation.layer import EmulationLayer, LayerInput
 from .engine.metrics import TrackingErrors, Status, status_name, tracking_errors, DIVERGE_POSITION, DIVERGE_ROLL
 from .engine.observers import Rollout, SaveRollout, SaveMetrics, SaveEvery, StepRecord
 from .engine.loop import ClosedLoop, LoopState, rollout
 from .engine.simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
-from .scenarios.landing import Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
+from .scenarios.landing import spacecraft_init, Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
 from .scenarios.divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
                      sample_diverts, landing_report, read_scenarios)
 from .control.guidance import DivertGuidance

@@ -25,9 +25,11 @@ OPTS = dict(mode="feedback", reference="spacecraft", inversion="coupled")
 def _fly(traj, plant, model, adapt, n, adapt_gains=None, disturbance=None, key=None):
     """Final loop state and the per-step estimates r and status of a rollout (scan over the
     engine's step)."""
-    loop = je.landing_loop(traj, G, plant, model=model, adapt=adapt, adapt_gains=adapt_gains,
+    opts = je.Options.make(adapt=adapt, adapt_gains=adapt_gains, reference="spacecraft",
+                           inversion="coupled")
+    loop = je.landing_loop(traj, je.make_law("feedback", G), plant, opts, model=model,
                            disturbance=je.NoDisturbance() if disturbance is None
-                           else disturbance, **OPTS)
+                           else disturbance)
 
     @jax.jit
     def run():

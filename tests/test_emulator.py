@@ -16,7 +16,8 @@ def _inputs(**kw):
 
 def _run(mode, gains, inputs_seq, params, saturate=False, dt=0.01):
     step = lambda s, u: je.emulator_step(s, u, gains, params, dt=dt, mode=mode, saturate=saturate)
-    return jax.lax.scan(step, je.emulator_init(), inputs_seq)
+    s0 = (je.emulator_init(), je.make_law(mode, gains).init(params, params))
+    return jax.lax.scan(step, s0, inputs_seq)
 
 
 def test_pure_inversion_passes_the_reference_through(params):
@@ -42,8 +43,8 @@ def test_double_integral_is_exact_for_held_thrust(x64, params, u, dt):
     seq = jax.tree_util.tree_map(lambda a: jnp.full((n,), a), _inputs(f1=100.0 + u, f2=100.0))
     s, out = _run("paper", je.default_gains("paper"), seq, params, dt=dt)
     T = n * dt
-    assert float(s.i1) == pytest.approx(u * T, rel=1e-12)
-    assert float(s.i2) == pytest.approx(u * T**2 / 2, rel=1e-12)
+    assert float(s[0].i1) == pytest.approx(u * T, rel=1e-12)
+    assert float(s[0].i2) == pytest.approx(u * T**2 / 2, rel=1e-12)
     # sticks at step k see only the thrusts of steps 0..k-1 (SPEC section 6)
     k = np.arange(n)
     np.testing.assert_allclose(out.roll_emu, params.arm / params.ixx_s * u * (k * dt) ** 2 / 2,

@@ -47,7 +47,7 @@ def test_a_hand_built_loop_runs_through_rollout(x64, params):
     g = je.default_gains("feedback")
     desired = je.HeldTrajectory.for_steps(tr, 0.01)
     loop = je.ClosedLoop(je.TrajectoryController(desired),
-                         je.StickLaw(g, params, desired, mode="feedback"),
+                         je.EmulationLayer(je.FeedbackLaw(g), params, desired),
                          je.spacecraft_init(tr, params), jnp.round(tr.tf / 0.01), desired=desired)
     a = je.rollout(loop, params, 200)
     b = je.simulate(tr, g, params, mode="feedback")
@@ -118,9 +118,11 @@ def test_bad_engine_arguments(params, kw, exc, match):
         je.simulate(je.paper_trial(1), je.default_gains(), params, **kw)
 
 
-def test_stick_law_component_checks_itself(params):
-    law = je.StickLaw(je.default_gains(), params, None, mode="paper")
+def test_the_emulation_layer_checks_itself(params):
+    layer = je.EmulationLayer(je.PaperLaw(je.default_gains()), params, None)
     with pytest.raises(ValueError, match='reference="desired" needs'):
-        law.check()
+        layer.check()
+    with pytest.raises(TypeError, match="stick-law object"):
+        je.EmulationLayer(object(), params, None, reference="spacecraft").check()
     with pytest.raises(ValueError, match="mode must be one of"):
-        je.StickLaw(je.default_gains(), params, None, mode="x", reference="spacecraft").check()
+        je.make_law("x", je.default_gains())

@@ -18,7 +18,7 @@ __all__ = ["Ranges", "default_ranges", "feasible", "random_batch", "grid_batch",
 def default_ranges(mode: str) -> Ranges:
     """`feedback`: z0 in [-300, -30] m, phi0 in [-pi/5, pi/5], tf in [8, 20] s. `paper` and
     `literal` (the paper's setting): tf = 10 s, z0 in [-200, -50] m."""
-    je.core.options.check_mode(mode)
+    je.emulation.laws.check_mode(mode)
     if mode == "feedback":
         return Ranges()
     return Ranges(z0=(-200.0, -50.0), tf=(10.0, 10.0))

@@ -6,7 +6,8 @@ import dataclasses
 import math
 
 import jaxemu as je
-from jaxemu.core.options import check_mode, check_options, options_diff
+from jaxemu.core.options import check_options, options_diff
+from jaxemu.emulation.laws import check_mode
 from jaxemu.scenarios.divert import DivertRanges
 from jaxemu.analysis.requirements import MarginRequirements
 

@@ -25,14 +25,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..emulation.adaptation import as_adapt_gains, converged_at_rest
+from ..emulation.adaptation import converged_at_rest
 from ..control.controller import LoopPoint, TrajectoryController, closed_loop_field
 from ..emulation.emulator import Gains
 from ..plants.helicopter import HelicopterState, Sticks, helicopter_step
-from ..core.options import DEFAULT_LATERAL, OPTIONS
+from ..core.options import Options
 from ..core.params import Params
 from ..plants.spacecraft import SpacecraftState
-from ..emulation.layer import StickLaw, StickLawInput
+from ..emulation.layer import EmulationLayer, LayerInput
+from ..emulation.laws import FeedbackLaw
 from ..control.trajectory import landing_trajectory
 from .stability import frequency_grid, loop_margins, margins_from_response, margins_of, spectral_radius
 
@@ -50,13 +51,13 @@ _HOLD_LAW = {"none": ("i1", "i2"),
              "parameters": ("i1", "i2", "r", "b", "R", "ex", "obs_h", "obs_phi")}
 
 
-def _law(gains: Gains, params: Params, options: dict, dt: float, desired):
-    o = {**OPTIONS, **options}
-    ag = as_adapt_gains(o["adapt_gains"])
-    return StickLaw(gains, params, desired if o["reference"] == "desired" else None,
-                    track_weight=o["track_weight"], adapt_gains=ag, mode="feedback",
-                    inversion=o["inversion"], reference=o["reference"], track="attitude",
-                    adapt=o["adapt"], saturate=False, dt=dt)
+def _law(gains: Gains, params: Params, o: Options, dt: float, desired):
+    """The emulation layer of the `feedback` law with the options' adaptation."""
+    return EmulationLayer(FeedbackLaw(gains), params,
+                          desired if o.reference == "desired" else None,
+                          track_weight=o.track_weight, adapt_gains=o.adapt_gains,
+                          inversion=o.inversion, reference=o.reference, track="attitude",
+                          adapt=o.adapt, saturate=False, dt=dt)
 
 
 def composed_loop(gains: Gains, loop: str, params: Params, *, options: dict | None = None,
@@ -65,14 +66,12 @@ def composed_loop(gains: Gains, loop: str, params: Params, *, options: dict | No
     differentiable in gains and params."""
     if loop not in ("height", "roll"):
         raise ValueError(f"loop must be 'height' or 'roll', got {loop!r}")
-    from ..core.options import split_options
-    static, numeric = split_options({} if options is None else dict(options))
-    return _composed_loop(gains, params, numeric, loop=loop, static=static, dt=dt, h0=h0)
+    opts = Options.make(**({} if options is None else dict(options)))
+    return _composed_loop(gains, params, opts, loop=loop, dt=dt, h0=h0)
 
 
-@functools.partial(jax.jit, static_argnames=("loop", "static", "dt", "h0"))
-def _composed_loop(gains, params, numeric, *, loop, static, dt, h0):
-    options = {**dict(static), **numeric}
+@functools.partial(jax.jit, static_argnames=("loop", "dt", "h0"))
+def _composed_loop(gains, params, options, *, loop, dt, h0):
     dtype = jnp.result_type(float)
     z = jnp.zeros((), dtype)
     hover = landing_trajectory(-h0, 0.0, 10.0, zf=-h0)
@@ -85,7 +84,7 @@ def _composed_loop(gains, params, numeric, *, loop, static, dt, h0):
     s0 = law.init(x_s, x_h, params)
     started = lambda t: jax.tree_util.tree_map(
         lambda a: jnp.ones_like(a) if a.dtype == bool else a, t)
-    s0 = s0._replace(emulator=started(s0.emulator))
+    s0 = s0._replace(emulator=started(s0.emulator), law=started(s0.law))
     if law.adapt != "none":
         s0 = s0._replace(adapt=converged_at_rest(s0.adapt, law.model))
     paths = [jax.tree_util.keystr(pth) for pth, _ in jax.tree_util.tree_flatten_with_path(s0)[0]]
@@ -115,7 +114,7 @@ def _composed_loop(gains, params, numeric, *, loop, static, dt, h0):
 
     def step(v, u):
         xh, s = unpack(v)
-        inp = StickLawInput(z + 1.0, x_s, xh, f, f, field, LoopPoint(x_s, ()))
+        inp = LayerInput(z + 1.0, x_s, xh, f, f, field, LoopPoint(x_s, ()))
         s1, out = law.step(s, inp, params)
         cmd = jnp.stack([out.coll, out.roll])
         applied = cmd.at[ch].set(trim * (1 - ch) + u)          # the broken channel: u

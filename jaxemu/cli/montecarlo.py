@@ -18,10 +18,10 @@ import sys
 
 import jax
 
-from ..emulation.emulator import Gains, default_gains
+from ..emulation.emulator import Gains
+from ..emulation.laws import MODES, default_gains
 from ..io.gainsfile import GainsFileError, load_gains_file
 from ..core.jsonio import write_json_atomic
-from ..core.options import MODES
 from ..core.params import mars_params, paper_params
 from ..scenarios.landing import ScenarioDist, mars_dist
 from ..montecarlo.runner import DIVERT_METRICS, METRICS, monte_carlo, worst

@@ -12,15 +12,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .components import component, static
 
-__all__ = ["MODES", "INVERSIONS", "REFERENCES", "TRACKS", "OPTIONS", "STATIC_OPTIONS",
-           "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL", "check_mode", "check_inversion",
+
+__all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "OPTIONS", "STATIC_OPTIONS",
+           "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL", "check_inversion",
            "check_reference", "check_track", "check_dt", "check_positive_int", "check_bool",
            "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
            "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains"]
 
-#: Stick laws (SPEC section 5).
-MODES = ("paper", "literal", "feedback")
 #: Reference-stick inversions (SPEC section 5).
 INVERSIONS = ("linear", "coupled")
 #: What the reference sticks invert: "desired" (SPEC section 5, the paper's) or "spacecraft"
@@ -114,10 +114,6 @@ def _one_of(name, value, allowed):
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
     return value
-
-
-def check_mode(mode) -> str:
-    return _one_of("mode", mode, MODES)
 
 
 def check_inversion(inversion) -> str:
@@ -238,3 +234,50 @@ def options_diff(options: dict) -> dict:
         if OPTIONS.get(k) != v:
             out[k] = v
     return out
+
+
+@component
+class Options:
+    """The options of a rollout as one immutable value (docs/model.md sections 5, 6, 9, 11):
+    structure static (part of the compiled program), numbers leaves (never recompile).
+
+    dt [s], saturate, inversion, reference, track, adapt: static; track_weight [-],
+    lateral_gains (`LateralGains`), adapt_gains (`AdaptGains`): leaves. Build it with
+    `Options.make(**keywords)` (the eager checks; None means a default) or from a gains file's
+    JSON with `Options.from_json`; `to_json()` gives back what a gains file records (only
+    what differs from the defaults).
+    """
+    track_weight: Any = 1.0
+    lateral_gains: LateralGains = DEFAULT_LATERAL
+    adapt_gains: AdaptGains = DEFAULT_ADAPT
+    dt: float = static(0.01)
+    saturate: bool = static(True)
+    inversion: str = static("linear")
+    reference: str = static("desired")
+    track: str = static("attitude")
+    adapt: str = static("none")
+
+    @classmethod
+    def make(cls, **kw) -> "Options":
+        """Options from `jaxemu.simulate` keywords (unknown names refused, values checked)."""
+        check_options(kw)
+        full = {**OPTIONS, **kw}
+        return cls(track_weight=full["track_weight"],
+                   lateral_gains=as_lateral_gains(full["lateral_gains"]),
+                   adapt_gains=as_adapt_gains(full["adapt_gains"]), dt=check_dt(full["dt"]),
+                   saturate=check_bool("saturate", full["saturate"]),
+                   inversion=full["inversion"], reference=full["reference"],
+                   track=full["track"], adapt=full["adapt"])
+
+    from_json = make
+
+    def keywords(self) -> dict:
+        """Every option as a `jaxemu.simulate` keyword."""
+        return {k: getattr(self, k) for k in OPTIONS}
+
+    def to_json(self) -> dict:
+        """The options that differ from their defaults, in their JSON form."""
+        return options_diff(self.keywords())
+
+    def replace(self, **kw) -> "Options":
+        return Options.make(**{**self.keywords(), **kw})

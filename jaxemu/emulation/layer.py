@@ -1,52 +1,51 @@
-"""The emulator's stick law as a component (SPEC section 5): reference sticks, Eq. 15's
-signal, the PID and the stick law of `emulator_step`, with the emulator's state.
+"""The emulation layer as a component (docs/model.md sections 5 and 9): reference sticks,
+Eq. 10's emulator signals, Eq. 15's acceleration, then the stick law (`jaxemu.emulation.laws`:
+a built-in one or a user's) and the stick limits, with the emulator's state.
 
-    law = StickLaw(gains, model, desired, mode="feedback", inversion="coupled")
-    state = law.init(x_s0, x_h0, params)
-    state, out = law.step(state, StickLawInput(t, x_s, x_h, f1, f2, field), params)
+    layer = EmulationLayer(make_law("feedback", gains), model, desired, inversion="coupled")
+    state = layer.init(x_s0, x_h0, params)
+    state, out = layer.step(state, LayerInput(t, x_s, x_h, f1, f2, field), params)
 
-Numbers (gains, the emulator's `model`, the desired trajectory, the position-tracking weight
-and lateral gains) are leaves; mode, inversion, reference, track, saturation and dt are
-static. `params` (the plants') gives the stick limits and Eq. 15's acceleration (SPEC
-section 5: plants, controller and Eq. 15 use `params`).
+Numbers (the law's, the emulator's `model`, the desired trajectory, the position-tracking
+weight, the lateral and adaptation gains) are leaves; inversion, reference, track, adapt,
+saturation and dt are static. `params` (the plants') gives the stick limits and Eq. 15's
+acceleration (section 5: plants, controller and Eq. 15 use `params`).
 
-track="position" (beyond SPEC, SPEC 11; feedback mode with reference="spacecraft"): the
-reference sticks invert the helicopter's thrust vector along the spacecraft's motion
-(`inversion.position_reference_sticks`) and the feedback closes on altitude and lateral
-position: the lateral PID (`LateralGains`) on e_y = y_s - y_h gives a roll correction
-(its acceleration / g_h), which the roll PID adds to the thrust-vector roll phi_t. With
-track_weight w, phi_t = w phi_pos + (1 - w) phi_s and the lateral correction is scaled by w:
-w = 0 is attitude tracking through the same path.
+track="position" (beyond the paper, section 11; a law that closes its loop on the helicopter,
+reference="spacecraft"): the reference sticks invert the helicopter's thrust vector along the
+spacecraft's motion (`inversion.position_reference_sticks`) and the law's roll target is the
+thrust-vector roll phi_t plus the lateral PID's correction (`LateralGains` on e_y = y_s - y_h,
+its acceleration / g_h). With track_weight w, phi_t = w phi_pos + (1 - w) phi_s and the lateral
+correction is scaled by w: w = 0 is attitude tracking through the same path.
 """
 from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple
 
-import jax.numpy as jnp
-
-from ..core.components import check_finite, component, static
-from .adaptation import DEFAULT_ADAPT, AdaptGains, adapt_init, adapt_record, adapt_step
-from .emulator import (EmulatorInput, EmulatorState, Gains, PIDState, pid_step, emulator_init,
-                       emulator_step)
-from ..plants.helicopter import HelicopterState
-from .inversion import field_reference_sticks, position_reference_sticks, reference_sticks
-from ..core.options import (DEFAULT_LATERAL, LateralGains, as_lateral_gains, check_bool, check_dt,
-                      check_inversion, check_mode, check_options, check_reference, check_track,
-                      check_track_weight)
+from ..core.components import component, static
+from ..core.options import (DEFAULT_ADAPT, DEFAULT_LATERAL, AdaptGains, LateralGains,
+                            as_lateral_gains, check_bool, check_dt, check_inversion,
+                            check_options, check_reference, check_track, check_track_weight)
 from ..core.params import Params, validate_params
+from ..plants.helicopter import HelicopterState
 from ..plants.spacecraft import SpacecraftState, spacecraft_acceleration_z
+from .adaptation import adapt_init, adapt_record, adapt_step
+from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
+from .inversion import field_reference_sticks, position_reference_sticks, reference_sticks
+from .laws import LawInput, check_law, clip_sticks, law_closes_loop, law_scalings
 
-__all__ = ["StickLaw", "StickLawInput", "StickLawState"]
+__all__ = ["EmulationLayer", "LayerInput", "LayerState"]
 
 
-class StickLawState(NamedTuple):
-    emulator: EmulatorState     # double integral and the two PIDs of Eq. 11/12
+class LayerState(NamedTuple):
+    emulator: EmulatorState     # Eq. 10's double integral
+    law: Any                    # the stick law's state
     lateral: Any = ()           # the lateral PID (track="position")
     adapt: Any = ()             # observers / estimator (adapt != "none")
 
 
-class StickLawInput(NamedTuple):
-    """What the stick law reads at step k."""
+class LayerInput(NamedTuple):
+    """What the emulation layer reads at step k."""
     t: Any                    # t_k [s]
     x_s: SpacecraftState      # spacecraft state at t_k
     x_h: HelicopterState      # helicopter state at t_k as measured (sensor noise added)
@@ -57,19 +56,18 @@ class StickLawInput(NamedTuple):
 
 
 @component
-class StickLaw:
-    """Stick law `mode` ("paper" | "literal" | "feedback") with `gains` (`Gains`), the
-    emulator's `model` (a `Params`), the `desired` trajectory it inverts when
-    `reference="desired"` (a `Trajectory`/`HeldTrajectory`; None for "spacecraft"), the
-    `inversion`, stick `saturate` and the step `dt` [s]."""
+class EmulationLayer:
+    """The stick `law` (a law object, `laws.make_law`), the emulator's `model` (a `Params`),
+    the `desired` trajectory it inverts when `reference="desired"` (a `Trajectory` /
+    `HeldTrajectory`; None for "spacecraft"), the `inversion`, stick `saturate` and the step
+    `dt` [s]."""
 
-    gains: Gains
+    law: Any
     model: Params
     desired: Any = None
     track_weight: Any = 1.0
     lateral: LateralGains = DEFAULT_LATERAL
     adapt_gains: AdaptGains = DEFAULT_ADAPT
-    mode: str = static("paper")
     inversion: str = static("linear")
     reference: str = static("desired")
     track: str = static("attitude")
@@ -77,31 +75,29 @@ class StickLaw:
     saturate: bool = static(True)
     dt: float = static(0.01)
 
-    def check(self, name: str = "stick law") -> "StickLaw":
+    def check(self) -> "EmulationLayer":
         """Eager validation (ValueError/TypeError naming the field)."""
-        check_mode(self.mode), check_inversion(self.inversion), check_reference(self.reference)
+        check_inversion(self.inversion), check_reference(self.reference)
         check_bool("saturate", self.saturate), check_dt(self.dt), check_track(self.track)
         check_track_weight(self.track_weight), as_lateral_gains(self.lateral)
         check_options({"inversion": self.inversion, "reference": self.reference,
                        "track": self.track})
-        if self.track == "position" and self.mode != "feedback":
-            raise ValueError('track="position" closes its loop on the helicopter: it needs '
-                             'mode="feedback"')
-        if not isinstance(self.gains, Gains):
-            raise TypeError(f"gains must be a jaxemu.Gains, got {type(self.gains).__name__}")
-        check_finite(self.gains, "gains")
+        check_law(self.law)
+        if self.track == "position" and not law_closes_loop(self.law):
+            raise ValueError('track="position" closes its loop on the helicopter: it needs a '
+                             'law that does (mode="feedback")')
         validate_params(self.model, "model")
         if self.reference == "desired" and self.desired is None:
             raise ValueError('reference="desired" needs a desired trajectory to invert')
         return self
 
-    def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> StickLawState:
-        emu = emulator_init(x_s0.h)
+    def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> LayerState:
         ad = adapt_init(x_h0, self.model, self.adapt_gains) if self.adapt != "none" else ()
-        return StickLawState(emu, emu.coll if self.track == "position" else (), ad)
+        lateral = pid_init(x_s0.h) if self.track == "position" else ()
+        return LayerState(emulator_init(x_s0.h), self.law.init(params, self.model), lateral, ad)
 
-    def reference_sticks(self, inp: StickLawInput, model: Params | None = None):
-        """(delta_collref, delta_rollref) at t_k (SPEC section 5, or beyond SPEC along the
+    def reference_sticks(self, inp: LayerInput, model: Params | None = None):
+        """(delta_collref, delta_rollref) at t_k (section 5, or beyond the paper along the
         spacecraft's simulated motion), inverting `model` (default: the law's own)."""
         model = self.model if model is None else model
         if self.reference == "spacecraft":
@@ -109,7 +105,7 @@ class StickLaw:
             return field_reference_sticks(point, inp.t, inp.field, model, self.inversion)
         return reference_sticks(self.desired, inp.t, model, self.inversion)
 
-    def step(self, state: StickLawState, inp: StickLawInput, params: Params):
+    def step(self, state: LayerState, inp: LayerInput, params: Params):
         d2z = spacecraft_acceleration_z(inp.x_s, inp.f1, inp.f2, params)       # Eq. 15
         lateral, target, ad, model = state.lateral, None, state.adapt, self.model
         corr = (0.0, 0.0)
@@ -128,11 +124,13 @@ class StickLaw:
             coll_ref, roll_ref = self.reference_sticks(inp, model)
         if self.adapt != "none":
             coll_ref, roll_ref = coll_ref + corr[0], roll_ref + corr[1]
-        e_in = EmulatorInput(coll_ref, roll_ref, inp.f1, inp.f2, d2z,
-                             inp.x_s.h, inp.x_s.phi, inp.x_h.h, inp.x_h.phi, target)
-        emu, out = emulator_step(state.emulator, e_in, self.gains, model, dt=self.dt,
-                                 mode=self.mode, saturate=self.saturate, plant=params)
+        s_coll, s_roll = law_scalings(self.law, model)
+        obs = LawInput(inp.t, self.dt, inp.x_s, inp.x_h, inp.f1, inp.f2, coll_ref, roll_ref,
+                       s_coll * (inp.f1 + inp.f2), s_roll * state.emulator.i2, d2z, target)
+        law_state, sticks = self.law.step(state.law, obs)
+        out = clip_sticks(sticks, obs, self.law, params, self.saturate)
+        emu = advance_integral(state.emulator, inp.f1 - inp.f2, self.dt)
         if self.adapt != "none":
             ad = adapt_record(ad, inp.x_h.h, inp.x_h.phi, out.coll, out.roll)
             out = out._replace(estimate_bound=ad.at_bound)
-        return StickLawState(emu, lateral, ad), out
+        return LayerState(emu, law_state, lateral, ad), out

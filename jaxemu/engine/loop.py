@@ -14,7 +14,6 @@ over [t_k, t_k + dt] with their inputs held, and every component's state is upda
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, NamedTuple
 
 import jax
@@ -23,12 +22,13 @@ import jax.numpy as jnp
 from ..core.components import component, static
 from ..control.controller import LoopPoint, closed_loop_field
 from ..plants.disturbance import NoDisturbance
-from ..plants.helicopter import Helicopter, HelicopterInput, HelicopterState, Sticks
+from ..plants.helicopter import HelicopterState
+from ..plants.pair import PlanarPair
 from .metrics import status_init, status_update, step_status
 from .observers import FinalSample, SaveRollout, StepRecord
 from ..core.params import Params
-from ..plants.spacecraft import Spacecraft, SpacecraftState, clip_thrust
-from ..emulation.layer import StickLaw, StickLawInput
+from ..plants.spacecraft import SpacecraftState
+from ..emulation.layer import EmulationLayer, LayerInput
 
 __all__ = ["ClosedLoop", "LoopState", "rollout", "segmented_scan"]
 
@@ -46,8 +46,8 @@ class LoopState(NamedTuple):
 class ClosedLoop:
     """One landing: the components and the initial condition.
 
-    controller: a controller object (`jaxemu.control.controller`); stick_law: `StickLaw`;
-    disturbance: `NoDisturbance` or `GustsAndNoise`; spacecraft, helicopter: the plants;
+    controller: a controller object (`jaxemu.control.controller`); stick_law: `EmulationLayer`;
+    disturbance: `NoDisturbance` or `GustsAndNoise`; plants: the plant pair (`PlanarPair`);
     x_s0: the spacecraft's initial `SpacecraftState`; dh0 [m], dphi0 [rad]: the helicopter's
     initial offset from it (both otherwise at rest, theta0 = theta_hover); n_own: the
     landing's own number of steps round(tf/dt) (samples past it are not `valid`); desired:
@@ -56,21 +56,19 @@ class ClosedLoop:
     """
 
     controller: Any
-    stick_law: StickLaw
+    stick_law: EmulationLayer
     x_s0: SpacecraftState
     n_own: Any
     desired: Any = None
     disturbance: Any = NoDisturbance()
     dh0: Any = 0.0
     dphi0: Any = 0.0
-    spacecraft: Spacecraft = Spacecraft()
-    helicopter: Helicopter = Helicopter()
+    plants: Any = PlanarPair()
     dt: float = static(0.01)
 
     def init(self, params: Params, key=None) -> LoopState:
         x_s = self.x_s0
-        x_h = self.helicopter.init(x_s.h + self.dh0, x_s.phi + self.dphi0, params)
-        x_h = x_h._replace(y=x_h.y + x_s.y)
+        x_h = self.plants.init_helicopter(x_s, self.dh0, self.dphi0, params)
         dist = self.disturbance.init(key, params) if self.disturbance.needs_key else ()
         return LoopState(x_s, x_h, self.stick_law.init(x_s, x_h, params),
                          self.controller.init(x_s, params), dist)
@@ -98,23 +96,16 @@ class ClosedLoop:
         t = self.times(k)
         x_s, x_h = state.spacecraft, state.helicopter
         c_state, thrust = self.controller.step(state.controller, t, x_s, params)
-        f1, f2 = clip_thrust(*thrust, params)
+        f1, f2 = self.plants.clip(thrust, params)
         d_state, d = self.disturbance.step(state.disturbance, k, params)
-        meas = x_h if d is None else x_h._replace(h=x_h.h + d.noise_h, phi=x_h.phi + d.noise_phi)
+        meas = self.plants.measured(x_h, d)
         field = point = None
         if self.stick_law.reference == "spacecraft":
             field = closed_loop_field(self.controller, state.controller, params, self.dt)
             point = LoopPoint(x_s, state.controller)
         e_state, out = self.stick_law.step(
-            state.emulator, StickLawInput(t, x_s, meas, f1, f2, field, point), params)
-        sticks = Sticks(out.coll, out.roll)
-        u_h = sticks if d is None else HelicopterInput(sticks, d.wind)
-        x_s1, _ = self.spacecraft.step(x_s, (f1, f2), params)
-        p_h = params
-        if d is not None and d.plant_scale is not None:      # a drifting helicopter
-            p_h = dataclasses.replace(params, c_atm=params.c_atm * d.plant_scale[0],
-                                      k_nl=params.k_nl * d.plant_scale[1])
-        x_h1, _ = self.helicopter.step(x_h, u_h, p_h)
+            state.emulator, LayerInput(t, x_s, meas, f1, f2, field, point), params)
+        x_s1, x_h1 = self.plants.advance(x_s, x_h, (f1, f2), (out.coll, out.roll), d, params)
         h_d, phi_d = self.desired_at(t, x_s)
         rec = StepRecord(k, t, x_s, x_h, f1, f2, out, h_d, phi_d, self.valid_state(k),
                          self.valid_input(k))

@@ -15,25 +15,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.components import check_finite, is_concrete
-from ..control.controller import TrajectoryController, as_controller
-from ..plants.disturbance import NoDisturbance
+from ..core.options import OPTIONS, Options, check_positive_int
+from ..core.params import Params, validate_params
+from ..control.controller import as_controller
 from ..emulation.emulator import Gains
-from .loop import ClosedLoop, rollout
+from ..emulation.laws import law_closes_loop, make_law
+from ..emulation.layer import EmulationLayer
+from ..plants.disturbance import NoDisturbance
 from ..plants.helicopter import Helicopter
+from ..plants.pair import PlanarPair
+from ..plants.spacecraft import Spacecraft
+from .loop import ClosedLoop, rollout
 from .metrics import TrackingErrors, tracking_errors
 from .observers import Rollout, SaveMetrics, check_observer
-from ..scenarios.divert import DivertLanding
-from ..control.guidance import DivertGuidance
-from ..emulation.adaptation import as_adapt_gains
-from ..core.options import (OPTIONS, as_lateral_gains, check_bool, check_dt, check_inversion,
-                      check_mode, check_options, check_positive_int, check_reference)
-from ..core.params import Params, validate_params
-from ..plants.spacecraft import Spacecraft, spacecraft_at_rest, spacecraft_init
-from ..emulation.layer import StickLaw
-from ..control.trajectory import HeldTrajectory, Trajectory
+from .scenario import scenario_type
 
 __all__ = ["simulate", "streaming_errors", "tracking_errors", "n_steps_for", "landing_loop",
-           "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance"]
+           "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance", "simulate_options"]
 
 #: The metrics-only result (the name of `streaming_errors`' result before the engine).
 StreamedErrors = TrackingErrors
@@ -44,49 +42,36 @@ def n_steps_for(tf, dt: float) -> int:
     return int(np.round(np.max(np.asarray(tf, dtype=float)) / dt))
 
 
-def landing_loop(traj, gains: Gains, params: Params, *, model: Params | None = None,
-                 controller=None, disturbance=None, dt: float = OPTIONS["dt"],
-                 mode: str = "paper", saturate: bool = OPTIONS["saturate"],
-                 inversion: str = OPTIONS["inversion"], reference: str = OPTIONS["reference"],
-                 track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
-                 lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
-                 adapt_gains=OPTIONS["adapt_gains"], dh0=0.0, dphi0=0.0) -> ClosedLoop:
-    """The `ClosedLoop` of one landing (traceable; no checks). Along a `Trajectory`: Eq. 6 on
-    the trajectory held after its own round(tf/dt) steps unless `controller` replaces it. A
-    `DivertLanding` (SPEC 11): the `DivertGuidance` law unless `controller` replaces it, no
-    desired trajectory, from rest at y = 0. Both plants start at rest (the helicopter offset
-    by dh0 [m], dphi0 [rad]); the stick law is `mode` with the options."""
+def landing_loop(traj, law, params: Params, options: Options = Options(), *,
+                 model: Params | None = None, controller=None, disturbance=None, dh0=0.0,
+                 dphi0=0.0) -> ClosedLoop:
+    """The `ClosedLoop` of one scenario (traceable; no checks): its type's parts (initial
+    state, desired trajectory, default controller unless `controller` replaces it), the
+    stick `law` (a law object, `make_law`) in the emulation layer with `options`, both plants
+    at rest (the helicopter offset by dh0 [m], dphi0 [rad])."""
     model = params if model is None else model
-    if isinstance(traj, DivertLanding):
-        desired = None
-        ctrl = DivertGuidance(traj, dt=dt) if controller is None else controller
-        x_s0 = spacecraft_at_rest(-jnp.asarray(traj.z0), traj.phi0, params)
-    else:
-        desired = HeldTrajectory.for_steps(traj, dt)
-        ctrl = TrajectoryController(desired) if controller is None else controller
-        x_s0 = spacecraft_init(traj, params)
-    law = StickLaw(gains, model, desired if reference == "desired" else None,
-                   track_weight=track_weight, lateral=as_lateral_gains(lateral_gains),
-                   adapt_gains=as_adapt_gains(adapt_gains), mode=mode, inversion=inversion,
-                   reference=reference, track=track, adapt=adapt, saturate=saturate, dt=dt)
-    return ClosedLoop(ctrl, law, x_s0, jnp.round(traj.tf / dt), desired=desired,
+    o, dt = options, options.dt
+    parts = scenario_type(traj).parts(traj, params, dt)
+    layer = EmulationLayer(law, model, parts.desired if o.reference == "desired" else None,
+                           track_weight=o.track_weight, lateral=o.lateral_gains,
+                           adapt_gains=o.adapt_gains, inversion=o.inversion,
+                           reference=o.reference, track=o.track, adapt=o.adapt,
+                           saturate=o.saturate, dt=dt)
+    ctrl = parts.controller if controller is None else controller
+    return ClosedLoop(ctrl, layer, parts.x_s0, parts.n_own, desired=parts.desired,
                       disturbance=NoDisturbance() if disturbance is None else disturbance,
-                      dh0=dh0, dphi0=dphi0, spacecraft=Spacecraft(dt), helicopter=Helicopter(dt),
-                      dt=dt)
+                      dh0=dh0, dphi0=dphi0,
+                      plants=PlanarPair(Spacecraft(dt), Helicopter(dt)), dt=dt)
 
 
-def _simulate_one(traj, gains, params, model, controller, disturbance, key, numeric, *, dt, n,
-                  mode, saturate, inversion, reference, track, adapt, observer, checkpoint):
-    loop = landing_loop(traj, gains, params, model=model, controller=controller,
-                        disturbance=disturbance, dt=dt, mode=mode, saturate=saturate,
-                        inversion=inversion, reference=reference, track=track, adapt=adapt,
-                        **numeric)
+def _simulate_one(traj, law, params, model, controller, disturbance, key, options, *, n,
+                  observer, checkpoint):
+    loop = landing_loop(traj, law, params, options, model=model, controller=controller,
+                        disturbance=disturbance)
     return rollout(loop, params, n, key=key, observer=observer, checkpoint=checkpoint)
 
 
-_STATIC = ("dt", "n", "mode", "saturate", "inversion", "reference", "track", "adapt",
-           "observer", "checkpoint")
-_simulate_jit = jax.jit(_simulate_one, static_argnames=_STATIC)
+_simulate_jit = jax.jit(_simulate_one, static_argnames=("n", "observer", "checkpoint"))
 
 
 def check_disturbance(disturbance, key):
@@ -101,6 +86,28 @@ def check_disturbance(disturbance, key):
     if getattr(disturbance, "needs_key", True) and key is None:
         raise ValueError(f"{type(disturbance).__name__} draws random numbers: pass key=")
     return disturbance, key
+
+
+def simulate_options(traj, mode="paper", **kw) -> Options:
+    """The checked `Options` of a `simulate` call on `traj` (the scenario type's needs too)."""
+    options = Options.make(**kw)
+    need = scenario_type(traj).required_reference
+    if need is not None and options.reference != need:
+        raise ValueError(f"a {type(traj).__name__} needs reference={need!r} (it has no desired "
+                         f"trajectory to invert)")
+    return options
+
+
+def _steps(traj, n_steps, dt: float) -> int:
+    if n_steps is not None:
+        return int(n_steps)
+    if not is_concrete(traj.tf):
+        raise ValueError("n_steps must be given when traj.tf is traced (inside jit/vmap): "
+                         "pass n_steps=round(tf/dt)")
+    n = n_steps_for(traj.tf, dt)
+    if n < 1:
+        raise ValueError(f"traj.tf must be at least dt/2 = {dt / 2} s, got {traj.tf!r}")
+    return n
 
 
 def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTIONS["dt"],
@@ -148,46 +155,25 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         independent of the horizon) or `SaveEvery(k)`.
     Returns the observer's result; `status` and `first_failure` report a failed rollout.
     """
-    check_mode(mode), check_inversion(inversion), check_reference(reference)
-    dt = check_dt(dt)
-    check_bool("saturate", saturate)
-    check_options(dict(inversion=inversion, reference=reference, track=track,
-                       track_weight=track_weight, adapt=adapt))
-    lateral_gains = as_lateral_gains(lateral_gains)
-    adapt_gains = as_adapt_gains(adapt_gains)
-    if track == "position" and mode != "feedback":
-        raise ValueError('track="position" closes its loop on the helicopter: it needs '
-                         'mode="feedback"')
+    options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
+                               reference=reference, track=track, track_weight=track_weight,
+                               lateral_gains=lateral_gains, adapt=adapt,
+                               adapt_gains=adapt_gains)
+    law = make_law(mode, gains)
+    if options.track == "position" and not law_closes_loop(law):
+        raise ValueError('track="position" closes its loop on the helicopter: it needs a law '
+                         'that does (mode="feedback")')
+    validate_params(params, "params")
     controller = as_controller(controller)
     check_positive_int("n_steps", n_steps, allow_none=True)
     check_positive_int("checkpoint", checkpoint, allow_none=True)
-    if not isinstance(traj, (Trajectory, DivertLanding)):
-        raise TypeError(f"traj must be a jaxemu.Trajectory or DivertLanding, got "
-                        f"{type(traj).__name__}")
-    if isinstance(traj, DivertLanding) and reference != "spacecraft":
-        raise ValueError('a DivertLanding has no desired trajectory to invert: it needs '
-                         'reference="spacecraft"')
-    if not isinstance(gains, Gains):
-        raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
-    check_finite(gains, "gains")
-    validate_params(params, "params")
     model = params if model is None else validate_params(model, "model")
     disturbance, key = check_disturbance(disturbance, key)
-    observer = check_observer(observer, dt)
-    if n_steps is None:
-        if not is_concrete(traj.tf):
-            raise ValueError("n_steps must be given when traj.tf is traced (inside jit/vmap): "
-                             "pass n_steps=round(tf/dt)")
-        n_steps = n_steps_for(traj.tf, dt)
-        if n_steps < 1:
-            raise ValueError(f"traj.tf must be at least dt/2 = {dt / 2} s, got {traj.tf!r}")
-    kw = dict(dt=dt, n=int(n_steps), mode=mode, saturate=bool(saturate), inversion=inversion,
-              reference=reference, track=track, adapt=adapt, observer=observer,
-              checkpoint=checkpoint)
-    numeric = {"track_weight": track_weight, "lateral_gains": lateral_gains,
-               "adapt_gains": adapt_gains}
-    run = lambda tr, k: _simulate_jit(tr, gains, params, model, controller, disturbance, k,
-                                      numeric, **kw)
+    observer = check_observer(observer, options.dt)
+    n_steps = _steps(traj, n_steps, options.dt)
+    run = lambda tr, k: _simulate_jit(tr, law, params, model, controller, disturbance, k,
+                                      options, n=n_steps, observer=observer,
+                                      checkpoint=checkpoint)
     shape = traj.shape
     if shape == ():
         return run(traj, key)

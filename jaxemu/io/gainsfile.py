@@ -23,7 +23,8 @@ import numpy as np
 
 from ..emulation.emulator import Gains
 from ..core.jsonio import write_json_atomic
-from ..core.options import MODES, check_options
+from ..core.options import check_options
+from ..emulation.laws import MODES
 
 __all__ = ["SCHEMA_VERSION", "GainsFileError", "load_gains_file", "read_gains_file",
            "write_gains_file", "gains_payload", "write_json_atomic", "encode_tree",

@@ -19,18 +19,20 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ..core.components import check_finite
 from ..control.controller import as_controller
-from ..plants.disturbance import GustsAndNoise, PlantDrift
+from ..control.trajectory import landing_trajectory
+from ..core.options import OPTIONS, Options, check_positive_int
+from ..core.params import Params, paper_params, validate_params
 from ..emulation.emulator import Gains
+from ..emulation.laws import make_law
 from ..engine.loop import rollout
 from ..engine.observers import SaveMetrics
-from ..scenarios.divert import landing_report, sample_diverts
-from ..core.options import OPTIONS, check_mode, check_options, check_positive_int, split_options
-from ..core.params import Params, paper_params, validate_params
-from ..scenarios.landing import UNCERTAIN, ScenarioDist, perturbed_params, sample_scenarios
+from ..engine.scenario import scenario_type
 from ..engine.simulation import landing_loop
-from ..control.trajectory import landing_trajectory
+from ..plants.disturbance import GustsAndNoise, PlantDrift
+from ..scenarios.divert import sample_diverts
+from ..scenarios.landing import (UNCERTAIN, DriftRanges, ScenarioDist, perturbed_params,
+                                 sample_scenarios)
 
 __all__ = ["METRICS", "MonteCarloResult", "monte_carlo", "summarise_metrics", "worst",
            "run_scenarios"]
@@ -70,33 +72,31 @@ def _drift(sc, drift, dtype):
     return jnp.stack([drift.c_atm * (2 * u[0] - 1), drift.sag * u[1]])
 
 
-def _run_scenario(sc, landing, drift, gains, params, model, controller, dist, numeric, spread,
-                  *, n, mode, options):
-    opts = {**OPTIONS, **dict(options), **numeric}
+def _run_scenario(sc, landing, drift, law, params, model, controller, dist, options, spread,
+                  *, n):
+    dt = options.dt
     traj = landing_trajectory(sc.z0, sc.phi0, sc.tf) if landing is None else landing
     plant = _plant(sc, params, spread)
-    disturbance = gusts_of(dist, opts["dt"])
+    disturbance = gusts_of(dist, dt)
     if drift is not None:                  # drift: this scenario's (c_atm_drift, thrust_sag)
-        disturbance = PlantDrift(disturbance, drift[0], drift[1], traj.tf, dt=opts["dt"])
-    loop = landing_loop(traj, gains, plant, model=model, controller=controller,
-                        disturbance=disturbance, mode=mode, dh0=sc.dh0,
-                        dphi0=sc.dphi0, **opts)
-    e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics(dt=opts["dt"]))
+        disturbance = PlantDrift(disturbance, drift[0], drift[1], traj.tf, dt=dt)
+    loop = landing_loop(traj, law, plant, options, model=model, controller=controller,
+                        disturbance=disturbance, dh0=sc.dh0, dphi0=sc.dphi0)
+    e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics(dt=dt))
     out = {k: getattr(e, k) for k in METRICS + ("diverged", "status", "first_failure")}
-    if landing is not None:
-        rep = landing_report(e.final_spacecraft, landing)
+    rep = scenario_type(traj).landing(traj, e.final_spacecraft)
+    if rep is not None:
         out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
                    landed=rep.landed)
     return out
 
 
-def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None,
-                  divert=None, spread=None, drift=None, *, n, mode, options):
+def run_scenarios(key, index, law, params, dist, options, controller=None, divert=None,
+                  spread=None, drift=None, *, n):
     """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard). With
     `divert` (`DivertRanges`), each scenario is a divert landing drawn from it (from
     fold_in(fold_in(key, DIVERT_STREAM), i)), with dist's spreads, offsets and gusts. With
     `drift` (`DriftRanges`) each scenario's helicopter drifts (`PlantDrift`)."""
-    numeric = {} if numeric is None else numeric
     sc = sample_scenarios(key, index, dist)
     if divert is None:
         landings = None
@@ -107,8 +107,8 @@ def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None
         inp = {k: getattr(landings, k) for k in ("z0", "tf", "y1", "t_div", "phi0")}
     dr = (None if drift is None else
           jax.vmap(lambda s: _drift(s, drift, jnp.result_type(float)))(sc))
-    one = lambda s, ld, d: _run_scenario(s, ld, d, gains, params, params, controller, dist,
-                                         numeric, spread, n=n, mode=mode, options=options)
+    one = lambda s, ld, d: _run_scenario(s, ld, d, law, params, params, controller, dist,
+                                         options, spread, n=n)
     m = jax.vmap(one)(sc, landings, dr)
     inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0})
     if drift is not None:
@@ -123,7 +123,7 @@ def run_scenarios(key, index, gains, params, dist, controller=None, numeric=None
 
 #: The sub-stream of divert geometries (scenario i: fold_in(fold_in(key, DIVERT_STREAM), i)).
 DIVERT_STREAM = 0x44495654
-_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "mode", "options", "divert", "drift"))
+_run_chunk = jax.jit(run_scenarios, static_argnames=("n", "divert", "drift"))
 
 
 class MonteCarloResult(NamedTuple):
@@ -179,25 +179,16 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
         raise ValueError(f"first must be a non-negative integer, got {first!r}")
     chunk = check_positive_int("chunk", chunk, allow_none=True)
-    if not isinstance(gains, Gains):
-        raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
-    check_finite(gains, "gains")
-    check_mode(mode)
-    options = dict(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
-                   track=track, track_weight=track_weight, lateral_gains=lateral_gains,
-                   adapt=adapt, adapt_gains=adapt_gains)
-    check_options(options)
-    static_opts, numeric = split_options(options)
+    law = make_law(mode, gains)
+    options = Options.make(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
+                           track=track, track_weight=track_weight, lateral_gains=lateral_gains,
+                           adapt=adapt, adapt_gains=adapt_gains)
     if divert is not None and reference != "spacecraft":
         raise ValueError('divert landings need reference="spacecraft"')
     controller = as_controller(controller)
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist() if dist is None else dist).check()
-    if drift is not None:
-        from ..scenarios.landing import DriftRanges
-        if not isinstance(drift, DriftRanges):
-            raise TypeError(f"drift must be a jaxemu.DriftRanges, got {type(drift).__name__}")
-        drift.check()
+    _check_drift(drift)
     steps = int(round((dist.tf[1] if divert is None else divert.tf[1]) / dt))
     devices = jax.local_devices()
     nd = len(devices)
@@ -205,32 +196,53 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     # a multiple of the device count, at least 2 a device: a batch of one compiles to scalar
     # code whose results can differ from the vectorised code in the last bits
     chunk = max(-(-chunk // nd), 2) * nd
-    sharding = NamedSharding(Mesh(np.array(devices), ("scenarios",)), PartitionSpec("scenarios"))
-    static = dict(n=steps, mode=mode, options=static_opts)
+    local = functools.partial(_run_chunk, law=law, params=params, dist=dist, options=options,
+                              controller=controller, divert=divert, spread=spread,
+                              drift=drift, n=steps)
+    metrics, inputs, seconds, t_compile = _run_chunks(local, key, n, first, chunk, devices,
+                                                      warmup, progress)
+    info = {"n": int(n), "first": int(first), "steps": steps, "devices": nd, "chunk": chunk,
+            "seconds": seconds, "compile_seconds": t_compile,
+            "trajectory_steps_per_second": n * steps / seconds,
+            "mode": mode if isinstance(mode, str) else type(mode).__name__,
+            "scenario": "landing" if divert is None else "divert",
+            "drift": None if drift is None else drift.to_dict(),
+            **{k: v for k, v in options.keywords().items()
+               if k not in ("lateral_gains", "adapt_gains")}}
+    return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
 
-    # The scenario axis of each chunk is a global array sharded over a Mesh of the local
-    # devices (NamedSharding). Each device runs the same single-device program on its own
-    # shard (dispatch is asynchronous, so the devices work in parallel) and the outputs are
-    # assembled back into sharded global arrays. A scenario's arithmetic then does not depend
-    # on the device count: compiling the whole chunk as one partitioned program (jit over
-    # sharded inputs, or shard_map) was seen to change float32 results in the last bits.
-    local = functools.partial(_run_chunk, **static)
+
+def _check_drift(drift):
+    if drift is not None:
+        if not isinstance(drift, DriftRanges):
+            raise TypeError(f"drift must be a jaxemu.DriftRanges, got {type(drift).__name__}")
+        drift.check()
+
+
+def _run_chunks(local, key, n, first, chunk, devices, warmup, progress):
+    """Scenarios first .. first + n - 1 in chunks over the devices: (metrics, inputs, seconds,
+    compile seconds).
+
+    The scenario axis of each chunk is a global array sharded over a Mesh of the local
+    devices (NamedSharding). Each device runs the same single-device program on its own
+    shard (dispatch is asynchronous, so the devices work in parallel) and the outputs are
+    assembled back into sharded global arrays. A scenario's arithmetic then does not depend
+    on the device count: compiling the whole chunk as one partitioned program (jit over
+    sharded inputs, or shard_map) was seen to change float32 results in the last bits."""
+    sharding = NamedSharding(Mesh(np.array(devices), ("scenarios",)), PartitionSpec("scenarios"))
     t0 = time.perf_counter()
     # compile once per device, outside the timed loop, through the same sharded path (a shard
     # of a NamedSharding array and a plain device_put array are different jit cache keys)
     if warmup:
         warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
-        jax.block_until_ready([local(key, sh.data, gains, params, dist, controller, numeric,
-                                     divert=divert, spread=spread, drift=drift)
-                               for sh in warm.addressable_shards])
+        jax.block_until_ready([local(key, sh.data) for sh in warm.addressable_shards])
     t_compile = time.perf_counter() - t0
     parts_m, parts_i = [], []
     t0 = time.perf_counter()
     for start in range(0, n, chunk):
         idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
                              sharding)
-        outs = [local(key, sh.data, gains, params, dist, controller, numeric, divert=divert,
-                      spread=spread, drift=drift) for sh in idx.addressable_shards]
+        outs = [local(key, sh.data) for sh in idx.addressable_shards]
         glue = lambda *leaves: jax.make_array_from_single_device_arrays(
             (chunk,), sharding, list(leaves))
         m, inp = jax.tree_util.tree_map(glue, *outs)
@@ -242,13 +254,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     seconds = time.perf_counter() - t0
     metrics = {k: np.concatenate([p[k] for p in parts_m]) for k in parts_m[0]}
     inputs = {k: np.concatenate([p[k] for p in parts_i]) for k in parts_i[0]}
-    info = {"n": int(n), "first": int(first), "steps": steps, "devices": nd, "chunk": chunk,
-            "seconds": seconds, "compile_seconds": t_compile,
-            "trajectory_steps_per_second": n * steps / seconds, "mode": mode,
-            "scenario": "landing" if divert is None else "divert",
-            "drift": None if drift is None else drift.to_dict(),
-            **{k: v for k, v in options.items() if k not in ("lateral_gains", "adapt_gains")}}
-    return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
+    return metrics, inputs, seconds, t_compile
 
 
 def worst(result: MonteCarloResult, k: int = 10, by: str = "max_ez") -> list:

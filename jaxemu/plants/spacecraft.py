@@ -12,9 +12,8 @@ import jax.numpy as jnp
 from ..core.components import component, static
 from ..core.integrate import rk4_step
 from ..core.params import Params
-from ..control.trajectory import Trajectory
 
-__all__ = ["SpacecraftState", "SpacecraftOutput", "spacecraft_dynamics", "spacecraft_init",
+__all__ = ["SpacecraftState", "SpacecraftOutput", "spacecraft_dynamics",
            "thrust_to_wrench", "wrench_to_thrust", "clip_thrust", "spacecraft_acceleration_z",
            "spacecraft_advance", "spacecraft_step", "spacecraft_at_rest", "Spacecraft"]
 
@@ -33,11 +32,6 @@ class SpacecraftState(NamedTuple):
 class SpacecraftOutput(NamedTuple):
     f1: Any      # clipped thrust of thruster 1 [N]
     f2: Any      # clipped thrust of thruster 2 [N]
-
-
-def spacecraft_init(traj: Trajectory, params: Params) -> SpacecraftState:
-    """At rest at the trajectory's start (SPEC section 6)."""
-    return spacecraft_at_rest(-jnp.asarray(traj.z0), traj.phi0, params)
 
 
 def spacecraft_at_rest(h0, phi0, params: Params, y0=0.0) -> SpacecraftState:

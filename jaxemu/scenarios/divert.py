@@ -17,7 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..control.guidance import DivertGuidance
 from ..core.components import is_concrete
+from ..engine.scenario import ScenarioParts, register_scenario
+from ..plants.spacecraft import spacecraft_at_rest
 
 __all__ = ["DivertLanding", "divert_landing", "divert_feasible", "DivertRanges",
            "sample_diverts", "divert_from_unit", "divert_grid", "LandingReport", "landing_report", "read_scenarios",
@@ -231,3 +234,20 @@ def read_scenarios(path: str, g_s: float = 9.81) -> DivertLanding:
         vals.append(v + ([0.0] if len(v) == 4 else []))
     a = np.array(vals, float)
     return divert_landing(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], g_s=g_s)
+
+
+class DivertType:
+    """The scenario type of a `DivertLanding` (docs/model.md section 11): the built-in
+    `DivertGuidance` flies it from rest at y = 0; no desired trajectory, so the reference
+    sticks invert the spacecraft's simulated state; landed by `landing_report`."""
+    required_reference = "spacecraft"
+
+    def parts(self, d: DivertLanding, params, dt: float) -> ScenarioParts:
+        return ScenarioParts(spacecraft_at_rest(-jnp.asarray(d.z0), d.phi0, params), None,
+                             DivertGuidance(d, dt=dt), jnp.round(d.tf / dt))
+
+    def landing(self, d: DivertLanding, x_s_final) -> LandingReport:
+        return landing_report(x_s_final, d)
+
+
+register_scenario(DivertLanding, DivertType())

@@ -14,7 +14,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..control.controller import TrajectoryController
+from ..control.trajectory import HeldTrajectory, Trajectory
 from ..core.params import Params
+from ..engine.scenario import ScenarioParts, register_scenario
+from ..plants.spacecraft import spacecraft_at_rest
 
 __all__ = ["Ranges", "feasible", "z0_floor", "ScenarioDist", "mars_dist", "Scenario",
            "sample_scenarios", "perturbed_params", "UNCERTAIN", "DriftRanges"]
@@ -208,3 +212,25 @@ class DriftRanges:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def spacecraft_init(traj: Trajectory, params: Params):
+    """The spacecraft at rest at the trajectory's start (docs/model.md section 6)."""
+    return spacecraft_at_rest(-jnp.asarray(traj.z0), traj.phi0, params)
+
+
+class LandingType:
+    """The scenario type of a `Trajectory` (docs/model.md sections 4 and 6): Eq. 6 tracks
+    the trajectory, held after its own round(tf/dt) steps; no landing criterion."""
+    required_reference = None
+
+    def parts(self, traj: Trajectory, params: Params, dt: float) -> ScenarioParts:
+        desired = HeldTrajectory.for_steps(traj, dt)
+        return ScenarioParts(spacecraft_init(traj, params), desired,
+                             TrajectoryController(desired), jnp.round(traj.tf / dt))
+
+    def landing(self, traj, x_s_final):
+        return None
+
+
+register_scenario(Trajectory, LandingType())
