@@ -30,7 +30,7 @@ def hold(coarse, m):
 
 
 def collective_reference_of_motion(tau, h, t0, params):
-    """delta_collref of SPEC section 5's linear inversion from samples h(tau) of a smooth
+    """delta_collref of docs/model.md section 5's linear inversion from samples h(tau) of a smooth
     altitude history around t0: derivatives up to the 4th from a degree-9 polynomial fit."""
     poly = np.polynomial.Polynomial.fit(np.asarray(tau) - t0, np.asarray(h), 9)
     dh, d2h, d3h, d4h = (float(poly.deriv(k)(0.0)) for k in (1, 2, 3, 4))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu import composed, stability
+from jaxemu.analysis import composed, stability
 from jaxemu.emulation.adaptation import as_adapt_gains
 from jaxemu.engine.metrics import Status
 
@@ -163,7 +163,7 @@ def test_a_slow_observer_leaves_the_margins_of_the_pid_loop():
 
 def test_parameter_adaptation_at_hover_is_frozen_so_its_loop_is_the_pid_loop():
     # at a converged still hover the freezing rule holds the estimates: the linearised loop
-    # is the PID's on the (adapted) model, its margins SPEC 13's
+    # is the PID's on the (adapted) model, its margins docs/model.md section 13's
     base = stability.loop_margins(G, "height", P)
     par = composed.composed_margins(G, "height", P, options=dict(
         inversion="coupled", reference="spacecraft", adapt="parameters"))

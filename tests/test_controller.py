@@ -1,4 +1,4 @@
-"""The controller contract (SPEC sections 2 and 9): a stateful landing algorithm runs through
+"""The controller contract (docs/model.md sections 2 and 9): a stateful landing algorithm runs through
 simulate, monte_carlo, the tuner and the reference="spacecraft" inversion, and agrees with
 the same algorithm written out in a plain NumPy loop."""
 import jax

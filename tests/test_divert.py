@@ -1,4 +1,4 @@
-"""Divert landings (SPEC section 11): the guidance lands, the retarget is causal, position
+"""Divert landings (docs/model.md section 11): the guidance lands, the retarget is causal, position
 emulation meets its targets, recorded thrusts and sticks replay through a NumPy
 implementation of the plants, gradients, the evaluation files."""
 import json

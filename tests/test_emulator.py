@@ -45,7 +45,7 @@ def test_double_integral_is_exact_for_held_thrust(x64, params, u, dt):
     T = n * dt
     assert float(s[0].i1) == pytest.approx(u * T, rel=1e-12)
     assert float(s[0].i2) == pytest.approx(u * T**2 / 2, rel=1e-12)
-    # sticks at step k see only the thrusts of steps 0..k-1 (SPEC section 6)
+    # sticks at step k see only the thrusts of steps 0..k-1 (docs/model.md section 6)
     k = np.arange(n)
     np.testing.assert_allclose(out.roll_emu, params.arm / params.ixx_s * u * (k * dt) ** 2 / 2,
                                rtol=1e-12, atol=1e-15)

@@ -1,11 +1,11 @@
-"""The gains file: one module reads and writes it; a versioned schema (SPEC section 9)."""
+"""The gains file: one module reads and writes it; a versioned schema (docs/model.md section 9)."""
 import json
 
 import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu import gainsfile
+from jaxemu.io import gainsfile
 
 GAINS = dict(zip(je.Gains._fields, (0.1, 0.04, 0.05, 1.0, 0.2, 0.5, 0.0, 0.0)))
 

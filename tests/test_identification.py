@@ -1,4 +1,4 @@
-"""Identification from flight logs (SPEC section 12): recovery of constants 20 % off the
+"""Identification from flight logs (docs/model.md section 12): recovery of constants 20 % off the
 defaults, honest sigmas, the identifiability report, strict logs, the params file everywhere,
 and the identified spread."""
 import json

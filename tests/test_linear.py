@@ -1,4 +1,4 @@
-"""Linearisation by autodiff against finite differences, SPEC's Eq. 8/9 transfer functions,
+"""Linearisation by autodiff against finite differences, the model's Eq. 8/9 transfer functions,
 scipy's ZOH discretisation and the simulator's own RK4 step."""
 import jax
 import jax.numpy as jnp

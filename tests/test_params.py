@@ -13,7 +13,7 @@ def test_paper_constants_and_derived_values(params):
     p = params
     assert (p.m_s, p.ixx_s, p.arm, p.m_h, p.c_atm, p.k12, p.k13) == (350, 250, 1.2, 15, 60.6, 86, 8)
     assert p.k_nl == pytest.approx(0.0236581348557363, rel=1e-15)
-    # SPEC section 8's derived figures from an outside implementation.
+    # docs/model.md section 8's derived figures from an outside implementation.
     assert float(p.theta_hover) == pytest.approx(0.108599, abs=5e-7)
     assert float(p.z_theta) == pytest.approx(117.0, rel=1e-12)
     assert float(p.theta_hover / (p.m_s * p.g_s)) == pytest.approx(3.16291e-5, rel=2e-6)

@@ -7,7 +7,7 @@ import scipy.signal
 import jaxemu as je
 from conftest import feasible_grid
 
-# SPEC section 8: pure inversion, mode "paper", max height emulation error.
+# docs/model.md section 8: pure inversion, mode "paper", max height emulation error.
 SPEC_MAX_EZ = {1: 3.9, 2: 2.7}
 
 

@@ -1,4 +1,4 @@
-"""Margins of the feedback loops (SPEC section 13) against python-control, a loop known in
+"""Margins of the feedback loops (docs/model.md section 13) against python-control, a loop known in
 closed form, the differentiable penalty against finite differences, and the CLI."""
 import json
 import math
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu import stability as S
+from jaxemu.analysis import stability as S
+from jaxemu.analysis import requirements as R
 from jaxemu.margins import main
 
 from conftest import lapack_calls
@@ -70,10 +71,10 @@ def test_a_delayed_integrator_is_reproduced_in_closed_form(K, d):
 
 def test_the_penalty_is_zero_when_met_and_its_gradient_matches_differences(x64, params):
     g = je.default_gains("feedback")                 # height PM 39.6 deg, Ms 1.84
-    met = S.MarginRequirements(6.0, 30.0, 2.5, 0.05)
-    assert float(S.margin_penalty(g, params, met)) == 0.0
-    req = S.MarginRequirements(6.0, 45.0, 1.8, 0.05)
-    f = jax.jit(lambda g: S.margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
+    met = R.MarginRequirements(6.0, 30.0, 2.5, 0.05)
+    assert float(R.margin_penalty(g, params, met)) == 0.0
+    req = R.MarginRequirements(6.0, 45.0, 1.8, 0.05)
+    f = jax.jit(lambda g: R.margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
     assert float(f(g)) > 0
     grad = jax.grad(f)(g)
     for name in ("k_coll", "kd_coll", "ki_coll"):
@@ -91,7 +92,7 @@ def test_margins_along_a_rollout_are_the_hover_loop_scaled_by_cos_phi(x64, param
     for i, t in enumerate(along["t"]):
         k = int(round(t / 0.01))
         c = math.cos(float(r.phi_h[k]))
-        ref = S.loop_margins(S._scaled(g, "height", c), "height", params)
+        ref = S.loop_margins(R.scaled_loop(g, "height", c), "height", params)
         assert float(along["height"].phase_margin_deg[i]) == pytest.approx(
             ref["phase_margin_deg"], rel=1e-3)
         assert float(along["height"].gain_margin_db[i]) == pytest.approx(

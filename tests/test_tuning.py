@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from jaxemu import gainsfile
+from jaxemu.io import gainsfile
 from tuning import batches, evaluate, optim
 from tuning.batches import Ranges
 from tuning.loss import LossConfig, batch_loss

@@ -35,9 +35,9 @@ class TuneConfig:
     (feedback mode only): the loss adds margin_weight times `jaxemu.analysis.stability.margin_penalty`
     of the nominal model's loops, at hover and at the heave gain cos(max |phi0|) of the most
     rolled landing of the ranges. scenario: "landing" (trajectories over `ranges`) or
-    "divert" (divert landings over `divert_ranges`, SPEC 11: reference="spacecraft"). With
+    "divert" (divert landings over `divert_ranges`, docs/model.md section 11: reference="spacecraft"). With
     options track="position" the lateral gains (options "lateral_gains") are tuned too.
-    model: a params file's content (SPEC 12: "params", and "free", "std", "correlation" of an
+    model: a params file's content (docs/model.md section 12: "params", and "free", "std", "correlation" of an
     identification), the plants and the emulator's model (default: paper_params()); spread:
     "uniform" (ScenarioDist's relative spreads) or "identified" (plants drawn from the model's
     identified covariance) for --robust.

@@ -4,7 +4,7 @@
                               [--save-rollouts NPZ] [--params P.json] [--float64]
 
 FILE's mode and options are honoured. --cases: trajectories, columns z0,phi0,tf (one a row);
---scenarios: divert landings (SPEC 11), columns z0,tf,y1,t_div (optional phi0). Default: the
+--scenarios: divert landings (docs/model.md section 11), columns z0,tf,y1,t_div (optional phi0). Default: the
 held-out set of FILE's training scenario (cell centres, never a training point). A bad row
 exits 2 naming it and writes nothing. The JSON holds one "cases" entry per row (errors,
 diverted landings' landing_miss_y, touchdown_speed, landed) and a summary; the NPZ float
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
     src.add_argument("--scenarios", help="CSV of divert landings: z0,tf,y1,t_div[,phi0]")
     ap.add_argument("--json", dest="json_out", help="write per-case results and a summary here")
     ap.add_argument("--save-rollouts", help="write the rollouts' arrays here (NPZ)")
-    ap.add_argument("--params", help="params file (SPEC section 12) of the plants")
+    ap.add_argument("--params", help="params file (docs/model.md section 12) of the plants")
     ap.add_argument("--float64", action="store_true", help="run in double precision")
     args = ap.parse_args(argv)
     if args.float64:

@@ -9,6 +9,8 @@ import signal
 import sys
 import time
 
+from tqdm import tqdm
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -199,26 +201,21 @@ def _robust_objective(cfg: TuneConfig, scales, params, controller):
 
 
 class _Progress:
+    """The tuner's progress bar (tqdm) on stderr: loss, best loss and rejected steps."""
+
     def __init__(self, total: int, enabled: bool):
-        self.total, self.enabled, self.t0, self.k0 = total, enabled, time.time(), None
-        self.tty = sys.stderr.isatty()
+        self.total, self.enabled, self.bar = total, enabled, None
 
     def __call__(self, k: int, loss: float, best: float, rejected: int):
         if not self.enabled:
             return
-        if self.k0 is None:
-            self.k0, self.t0 = k, time.time()
-            return
-        rate = (k - self.k0) / max(time.time() - self.t0, 1e-9)
-        eta = (self.total - k) / rate if rate > 0 else float("inf")
-        w = 24
-        fill = int(w * k / self.total)
-        line = (f"[{'#' * fill}{'.' * (w - fill)}] step {k}/{self.total}  loss {loss:.4g}  "
-                f"best {best:.4g}  rejected {rejected}  {rate:.1f} steps/s  ETA {eta:.0f}s")
-        if self.tty:
-            print("\r" + line, end="\n" if k == self.total else "", file=sys.stderr, flush=True)
-        elif k == self.total or k % max(1, self.total // 10) == 0:
-            print(line, file=sys.stderr, flush=True)
+        if self.bar is None:
+            self.bar = tqdm(total=self.total, initial=k, unit="step", file=sys.stderr)
+        else:
+            self.bar.update(k - self.bar.n)
+        self.bar.set_postfix(loss=f"{loss:.4g}", best=f"{best:.4g}", rejected=rejected)
+        if k >= self.total:
+            self.bar.close()
 
 
 class _Stop:
@@ -284,6 +281,25 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
                      controller=je.as_controller(controller))
 
 
+def _scales(cfg, prev, out, start, train, params, controller, treedef):
+    """The gains' scales: the checkpoint's on resume, else the loss curvature's."""
+    if prev is not None:
+        if prev["schema_version"] < 2 or "checkpoint" not in prev:
+            raise GainsFileError(f"--resume: {out} (schema_version {prev['schema_version']}) "
+                                 f"holds no checkpoint this tuner can resume; start a new run")
+        return np.asarray(prev["checkpoint"]["scales"], float)
+    # the curvature of the tracking loss alone: the margin penalty is zero or dominant
+    # at the start, and its curvature says nothing of the size of a gain's effect (and
+    # under hessian_diagonal's vmap its expm/eig/lax.map solves would become batched
+    # LAPACK calls, which were seen to deadlock the CPU pool: jaxemu.core.linsolve)
+    st = {**_static(cfg, train), "margins": None}
+    scales = curvature_scales(
+        None, start, cfg.mode,
+        diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, treedef=treedef,
+                                            **st))
+    return _adaptation_scales(start, scales)
+
+
 def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params, controller):
     params = cfg.params() if params is None else je.validate_params(params)
     start = start_tree(cfg)
@@ -292,22 +308,7 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
     stages = _stages(cfg, train)
     opts = [make_optimizer(cfg.lr, cfg.steps, cfg.clip, mask) for _, _, mask, _ in stages]
     prev = read_gains_file(out) if resume else None
-    if prev is not None:
-        if prev["schema_version"] < 2 or "checkpoint" not in prev:
-            raise GainsFileError(f"--resume: {out} (schema_version {prev['schema_version']}) "
-                                 f"holds no checkpoint this tuner can resume; start a new run")
-        scales = np.asarray(prev["checkpoint"]["scales"], float)
-    else:
-        # the curvature of the tracking loss alone: the margin penalty is zero or dominant
-        # at the start, and its curvature says nothing of the size of a gain's effect (and
-        # under hessian_diagonal's vmap its expm/eig/lax.map solves would become batched
-        # LAPACK calls, which were seen to deadlock the CPU pool: jaxemu.core.linsolve)
-        st = {**_static(cfg, train), "margins": None}
-        scales = curvature_scales(
-            None, start, cfg.mode,
-            diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, treedef=treedef,
-                                                **st))
-        scales = _adaptation_scales(start, scales)
+    scales = _scales(cfg, prev, out, start, train, params, controller, treedef)
     if cfg.robust:
         rvg = _robust_objective(cfg, scales, params, controller)
         current = {"step": 0}

@@ -76,7 +76,7 @@ def format_table(ev: dict) -> str:
 
 def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=None,
                     options: dict | None = None) -> dict:
-    """SPEC 13's margins of both loops at hover and, with `max_roll` [rad], the worst of each
+    """docs/model.md section 13's margins of both loops at hover and, with `max_roll` [rad], the worst of each
     over the landings' roll range: along a rollout the height loop is the hover loop with its
     gain times cos(phi_h) (the roll loop does not change), so the range is covered by 21
     scales in [cos(max_roll), 1]. With the config's requirements: whether all are met.

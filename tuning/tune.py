@@ -64,7 +64,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="invert the desired trajectory (SPEC) or the spacecraft's motion")
     ap.add_argument("--no-saturate", action="store_true", help="no stick limits")
     ap.add_argument("--scenario", choices=("landing", "divert"), default=d("landing"),
-                    help="train on landing trajectories or on divert landings (SPEC 11; "
+                    help="train on landing trajectories or on divert landings (docs/model.md section 11; "
                          "needs --reference spacecraft)")
     ap.add_argument("--track", choices=je.TRACKS, default=d("attitude"),
                     help="what the helicopter emulates: attitude (h, phi) or position (h, y; "
@@ -91,7 +91,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                          "jaxemu.ScenarioDist); minimise its mean or CVaR")
     ap.add_argument("--alpha", type=float, default=d(0.9), help="CVaR level for --robust cvar")
     ap.add_argument("--min-gain-margin", type=float, metavar="DB",
-                    help="feedback loops: gain margin at least this [dB] (SPEC 13)")
+                    help="feedback loops: gain margin at least this [dB] (docs/model.md section 13)")
     ap.add_argument("--min-phase-margin", type=float, metavar="DEG",
                     help="feedback loops: phase margin at least this [deg]")
     ap.add_argument("--max-ms", type=float, metavar="MS",
@@ -100,7 +100,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="feedback loops: delay margin at least this [s]")
     ap.add_argument("--margin-weight", type=float, default=d(1.0),
                     help="weight of the margin penalty in the loss")
-    ap.add_argument("--params", help="params file (SPEC 12) of the helicopter model (plants and "
+    ap.add_argument("--params", help="params file (docs/model.md section 12) of the helicopter model (plants and "
                                      "the emulator's model)")
     ap.add_argument("--spread", choices=("uniform", "identified"), default=d("uniform"),
                     help="--robust plants: uniform relative spreads, or drawn from --params' "

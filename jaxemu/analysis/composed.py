@@ -1,6 +1,6 @@
 """Linearisation of the composed step (stick law + helicopter) at hover, loop by loop: the
-loops of SPEC section 13 with whatever the stick law carries besides the PID (the
-adaptation's observers or estimator, beyond SPEC).
+loops of docs/model.md section 13 with whatever the stick law carries besides the PID (the
+adaptation's observers or estimator, beyond the model contract).
 
 At hover (both crafts at rest at the same altitude, phi = 0, the spacecraft on its hover
 thrust, every state of the stick law at its converged hover value: PID error 0, observers
@@ -141,7 +141,7 @@ def composed_response(gains, loop, params, omega, *, options=None, dt=0.01, ss=N
 
 
 def composed_margins(gains, loop, params, *, options=None, dt=0.01) -> dict:
-    """SPEC 13's margins of the composed loop (refined crossings, `stability.margins_of`)."""
+    """docs/model.md section 13's margins of the composed loop (refined crossings, `stability.margins_of`)."""
     A, B, C = (np.asarray(m, float) for m in composed_loop(gains, loop, params,
                                                            options=options, dt=dt))
     poles = np.linalg.eigvals(A + B @ C)
@@ -162,7 +162,7 @@ def composed_grid_margins(gains, loop, params, *, options=None, dt=0.01, omega=N
 
 
 def margins_with_options(gains, loop, params, *, options=None, dt=0.01) -> dict:
-    """The margins of `loop` for a gains file's options: `stability.loop_margins` (SPEC 13)
+    """The margins of `loop` for a gains file's options: `stability.loop_margins` (docs/model.md section 13)
     when adapt is "none", else the composed loop's (`composed_margins`)."""
     if options is None or options.get("adapt", "none") == "none":
         return loop_margins(gains, loop, params, dt=dt)

@@ -1,7 +1,7 @@
 """Synthetic flight logs: a stabilising pilot holds the helicopter in hover while a
 documented excitation is added to the sticks (for tests, the tutorial, and for designing an
-excitation before flying). The helicopter of SPEC section 3 is integrated between samples
-with RK4 sub-steps of at most dt (SPEC 12), the sticks held from one sample to the next.
+excitation before flying). The helicopter of docs/model.md section 3 is integrated between samples
+with RK4 sub-steps of at most dt (docs/model.md section 12), the sticks held from one sample to the next.
 
 Pilot (from the true state, at each sample): altitude hold
     delta_coll = trim + k (h0 - h) - kd v + ki int (h0 - h),   k, kd, ki = 0.05, 0.04, 0.01

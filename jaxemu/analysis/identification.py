@@ -1,7 +1,7 @@
-"""Identification of the helicopter model from flight logs (beyond the paper; SPEC section 12).
+"""Identification of the helicopter model from flight logs (beyond the paper; docs/model.md section 12).
 
 Output-error fit by multiple shooting. Each log is cut into segments of about `segment`
-seconds; every segment starts from a free initial state (all 8 states of SPEC 3) and is
+seconds; every segment starts from a free initial state (all 8 states of docs/model.md section 3) and is
 integrated through jaxemu's own helicopter model (RK4 sub-steps of at most dt between
 samples, the logged sticks held). The residuals are
 
@@ -46,7 +46,7 @@ from ..core.params import FIELDS, Params, validate_params
 __all__ = ["DEFAULT_FREE", "Identification", "identify", "output_error", "STATE_SCALES",
            "prepare_segments"]
 
-#: SPEC 12's default free constants (m_h and c_atm are held).
+#: docs/model.md section 12's default free constants (m_h and c_atm are held).
 DEFAULT_FREE = ("act_a1", "act_a0", "act_b0", "k_nl", "z_w", "y_v", "k12", "k13")
 #: Typical sizes of the 8 states (h, v, phi, p, theta0, dtheta0, y, v_y) that scale the
 #: segment initial states and the continuity residuals.

@@ -1,8 +1,8 @@
-"""Linearisation by autodiff (beyond the paper; SPEC section 13): Jacobians of the plants'
+"""Linearisation by autodiff (beyond the paper; docs/model.md section 13): Jacobians of the plants'
 vector fields and of their RK4 steps at a trim point, the exact zero-order-hold discrete
 model, and hand-over to scipy.signal and python-control.
 
-    m = jaxemu.linearize("helicopter", params)            # at hover (SPEC 13's trim)
+    m = jaxemu.linearize("helicopter", params)            # at hover (docs/model.md section 13's trim)
     m = jaxemu.linearize("helicopter", params, x=x_h, u=sticks)   # any point of a rollout
     m.A, m.B, m.C, m.D        # continuous time, dx/dt = A dx + B du, dy = C dx + D du
     m.Ad, m.Bd                # exact ZOH at m.dt: x_k+1 = Ad x_k + Bd u_k
@@ -57,7 +57,7 @@ def _plant(plant: str):
 
 
 def hover_trim(plant: str, params: Params):
-    """SPEC section 13's trim: hover, phi = 0, at rest; the helicopter at theta0 = theta_hover
+    """docs/model.md section 13's trim: hover, phi = 0, at rest; the helicopter at theta0 = theta_hover
     with the collective stick that holds it (act_a0 theta_hover / act_b0), the spacecraft with
     m_s g_s / 2 on each thruster. Altitude 0 (the dynamics do not depend on it)."""
     f, cls, _, _ = _plant(plant)

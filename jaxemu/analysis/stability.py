@@ -1,4 +1,4 @@
-"""Stability margins of the `feedback` law's height and roll loops (SPEC section 13).
+"""Stability margins of the `feedback` law's height and roll loops (docs/model.md section 13).
 
 Each loop is single-input single-output at the trim point (and along a rollout, where the
 helicopter is linearised at its state: roll feeds heave through cos(phi), never the reverse,
@@ -52,7 +52,7 @@ def _check_loop(loop):
 
 def loop_plant(loop: str, params: Params, *, dt: float = 0.01, x_h=None, sticks=None):
     """(Ad, Bd, C) of the loop's channel, exact ZOH at dt, linearised at hover or at the
-    helicopter state `x_h` with `sticks` (SPEC 13: P_h = act_b0 z_theta / ((s^2 + act_a1 s +
+    helicopter state `x_h` with `sticks` (docs/model.md section 13: P_h = act_b0 z_theta / ((s^2 + act_a1 s +
     act_a0) s (s - z_w)), P_phi = k12 / (s (s + k13)) at hover)."""
     _check_loop(loop)
     m = linearize("helicopter", params, x_h, sticks, dt=dt)
@@ -141,7 +141,7 @@ def _refined_max(g, w, i):
 
 def loop_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, x_h=None,
                  sticks=None, n: int = 4000) -> dict:
-    """The margins of SPEC section 13 (see the module docstring) of a feedback loop, crossings
+    """The margins of docs/model.md section 13 (see the module docstring) of a feedback loop, crossings
     refined to machine precision by root finding. Keys: gain_margin_db, phase_margin_deg,
     disk_alpha, disk_gain_range, disk_phase_deg, delay_margin_s, gain_crossover_rad_s,
     phase_crossover_rad_s, ms, stable, closed_loop_poles (infinite values as float inf)."""
@@ -154,7 +154,7 @@ def loop_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, x
 
 
 def margins_of(response, poles, dt: float, n: int = 4000) -> dict:
-    """SPEC 13's margins of any discrete SISO loop: `response(w)` -> L(exp(j w dt)) for an
+    """docs/model.md section 13's margins of any discrete SISO loop: `response(w)` -> L(exp(j w dt)) for an
     array of w [rad/s], `poles` its closed-loop poles (stability)."""
     stable = bool(np.max(np.abs(poles)) < 1.0)
     L = lambda w: complex(np.asarray(response(np.atleast_1d(w)))[0])
@@ -242,7 +242,7 @@ def _interp_crossings(f, w, extra):
 
 def grid_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, omega=None,
                  x_h=None, sticks=None, soft: float = 1e-3) -> GridMargins:
-    """SPEC 13's margins from L on a log grid (default 2048 points in (1e-4, pi/dt)),
+    """docs/model.md section 13's margins from L on a log grid (default 2048 points in (1e-4, pi/dt)),
     crossings linearly interpolated in log w; differentiable in gains and params (almost
     everywhere: which crossover is nearest to instability is piecewise constant)."""
     w = jnp.asarray(frequency_grid(dt) if omega is None else omega)

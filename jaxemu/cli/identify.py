@@ -1,4 +1,4 @@
-"""Identify the helicopter model from flight logs (SPEC section 12), or synthesise a log.
+"""Identify the helicopter model from flight logs (docs/model.md section 12), or synthesise a log.
 
     python -m tuning.identify LOG.csv [LOG2.csv ...] --out heli.json [--free NAMES]
                               [--json report.json] [--plot fit.png] [--params PRIOR.json]
@@ -8,7 +8,7 @@
                               [--noise-y 0.02] [--theta0] [--jitter 0]
 
 The fit (`jaxemu.identify`) starts from the prior (--params, default the paper's constants),
-writes the params file (SPEC 12: params, std, free, correlation, fit, logs, plus the
+writes the params file (docs/model.md section 12: params, std, free, correlation, fit, logs, plus the
 identifiability report) and prints the estimates and the identifiability report. A bad log
 exits 2 naming the file and the row, and nothing is written.
 """
@@ -72,9 +72,9 @@ def report_text(r, params0) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.identify",
                                  description="Identify the helicopter model from flight logs "
-                                             "(SPEC section 12), or synthesise a log.")
+                                             "(docs/model.md section 12), or synthesise a log.")
     ap.add_argument("logs", nargs="*", help="flight log CSV files")
-    ap.add_argument("--out", help="params file to write (SPEC 12)")
+    ap.add_argument("--out", help="params file to write (docs/model.md section 12)")
     ap.add_argument("--free", help=f"comma-separated free constants (default: "
                                     f"{','.join(DEFAULT_FREE)})")
     ap.add_argument("--json", dest="json_out", help="write the report here")

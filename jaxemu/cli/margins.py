@@ -1,4 +1,4 @@
-"""Command line: the stability margins of a gains file's `feedback` loops (SPEC section 13).
+"""Command line: the stability margins of a gains file's `feedback` loops (docs/model.md section 13).
 
     python -m jaxemu.margins GAINS.json [--params P.json] [--json OUT.json] [--plot bode.png]
                              [--along Z0 PHI0 TF --plot-time margins_t.png]
@@ -81,9 +81,9 @@ def format_table(report: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m jaxemu.margins",
                                  description="Stability margins of a gains file's feedback "
-                                             "loops (SPEC section 13).")
+                                             "loops (docs/model.md section 13).")
     ap.add_argument("gains", help="gains file (python -m tuning.tune) of mode 'feedback'")
-    ap.add_argument("--params", help="params file (SPEC section 12) for the helicopter model")
+    ap.add_argument("--params", help="params file (docs/model.md section 12) for the helicopter model")
     ap.add_argument("--json", dest="json_out", help="write the margins here")
     ap.add_argument("--plot", help="Bode and Nyquist plots of both loops (PNG)")
     ap.add_argument("--along", type=float, nargs=3, metavar=("Z0", "PHI0", "TF"),

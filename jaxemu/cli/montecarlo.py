@@ -17,6 +17,7 @@ import os
 import sys
 
 import jax
+from tqdm import tqdm
 
 from ..emulation.emulator import Gains
 from ..emulation.laws import MODES, default_gains
@@ -50,9 +51,9 @@ def parser() -> argparse.ArgumentParser:
                     help="paper: Earth constants; mars: Mars gravity, bounded thrust, tf 25-40 s")
     ap.add_argument("--float64", action="store_true", help="run in double precision")
     ap.add_argument("--scenario", choices=("landing", "divert"), default="landing",
-                    help="landing trajectories, or divert landings (SPEC 11) over t_div and y1 "
+                    help="landing trajectories, or divert landings (docs/model.md section 11) over t_div and y1 "
                          "(jaxemu.DivertRanges; needs a gains file with reference spacecraft)")
-    ap.add_argument("--params", help="params file (SPEC section 12) of the nominal plants")
+    ap.add_argument("--params", help="params file (docs/model.md section 12) of the nominal plants")
     ap.add_argument("--spread", choices=("uniform", "identified"), default="uniform",
                     help="plants: the default uniform relative spreads, or drawn from the "
                          "params file's identified mean and covariance")
@@ -101,10 +102,66 @@ def _distributed(a):
     return jax.process_index(), jax.process_count()
 
 
-def _bar(done, n):
-    w = 30
-    print(f"\r[{'#' * int(w * done / n)}{'.' * (w - int(w * done / n))}] {done}/{n} "
-          f"scenarios", end="\n" if done == n else "", file=sys.stderr, flush=True)
+class _Bar:
+    """The Monte-Carlo progress bar (tqdm) on stderr: `progress(done, n)` after each chunk."""
+
+    def __init__(self):
+        self.bar = None
+
+    def __call__(self, done, n):
+        if self.bar is None:
+            self.bar = tqdm(total=n, unit="scenario", file=sys.stderr, leave=True)
+        self.bar.update(done - self.bar.n)
+        if done >= n:
+            self.bar.close()
+
+
+def _inputs(a) -> dict:
+    """The run's inputs from the command line, checked (ValueError/GainsFileError)."""
+    if a.n <= 0:
+        raise ValueError(f"--n must be a positive integer, got {a.n}")
+    if a.chunk is not None and a.chunk <= 0:
+        raise ValueError(f"--chunk must be a positive integer, got {a.chunk}")
+    opts = {}
+    if a.gains:
+        gf = load_gains_file(a.gains)
+        gains, mode, opts = gf["gains"], gf["mode"], dict(gf["options"])
+        if a.mode and a.mode != mode:
+            raise ValueError(f"--mode {a.mode} differs from the gains file's mode {mode}")
+    else:
+        mode = a.mode or "feedback"
+        gains = default_gains(mode)
+    params = mars_params() if a.preset == "mars" else paper_params()
+    spread = None
+    if a.params:
+        from ..io.paramsfile import load_params_file
+        pf = load_params_file(a.params)
+        params = pf["params"]
+        if a.spread == "identified":
+            from ..scenarios.spread import spread_from_file
+            spread = spread_from_file(pf)
+    elif a.spread == "identified":
+        raise ValueError("--spread identified needs --params FILE (an identified model)")
+    dist = mars_dist() if a.preset == "mars" else ScenarioDist()
+    drift = None
+    if a.drift:
+        from ..scenarios.landing import DriftRanges
+        drift = DriftRanges(a.drift_c_atm, a.drift_sag).check()
+    elif (a.drift_c_atm, a.drift_sag) != (0.05, 0.05):
+        raise ValueError("--drift-c-atm / --drift-sag need --drift")
+    if a.adapt is not None:
+        opts["adapt"] = a.adapt
+        from ..core.options import check_options
+        check_options(opts)
+    divert = None
+    if a.scenario == "divert":
+        from ..scenarios.divert import DivertRanges
+        divert = DivertRanges()
+        if opts.get("reference") != "spacecraft":
+            raise ValueError("--scenario divert needs a gains file tuned with reference "
+                             "'spacecraft' (a divert has no desired trajectory)")
+    return dict(gains=gains, mode=mode, opts=opts, params=params, spread=spread, dist=dist,
+                drift=drift, divert=divert)
 
 
 def main(argv=None) -> int:
@@ -112,52 +169,19 @@ def main(argv=None) -> int:
     if a.float64:
         jax.config.update("jax_enable_x64", True)
     try:
-        if a.n <= 0:
-            raise ValueError(f"--n must be a positive integer, got {a.n}")
-        if a.chunk is not None and a.chunk <= 0:
-            raise ValueError(f"--chunk must be a positive integer, got {a.chunk}")
-        opts = {}
-        if a.gains:
-            gf = load_gains_file(a.gains)
-            gains, mode, opts = gf["gains"], gf["mode"], dict(gf["options"])
-            if a.mode and a.mode != mode:
-                raise ValueError(f"--mode {a.mode} differs from the gains file's mode {mode}")
-        else:
-            mode = a.mode or "feedback"
-            gains = default_gains(mode)
-        params = mars_params() if a.preset == "mars" else paper_params()
-        spread = None
-        if a.params:
-            from ..io.paramsfile import load_params_file
-            pf = load_params_file(a.params)
-            params = pf["params"]
-            if a.spread == "identified":
-                from ..scenarios.spread import spread_from_file
-                spread = spread_from_file(pf)
-        elif a.spread == "identified":
-            raise ValueError("--spread identified needs --params FILE (an identified model)")
-        dist = mars_dist() if a.preset == "mars" else ScenarioDist()
-        drift = None
-        if a.drift:
-            from ..scenarios.landing import DriftRanges
-            drift = DriftRanges(a.drift_c_atm, a.drift_sag).check()
-        elif (a.drift_c_atm, a.drift_sag) != (0.05, 0.05):
-            raise ValueError("--drift-c-atm / --drift-sag need --drift")
-        if a.adapt is not None:
-            opts["adapt"] = a.adapt
-            from ..core.options import check_options
-            check_options(opts)
-        divert = None
-        if a.scenario == "divert":
-            from ..scenarios.divert import DivertRanges
-            divert = DivertRanges()
-            if opts.get("reference") != "spacecraft":
-                raise ValueError("--scenario divert needs a gains file tuned with reference "
-                                 "'spacecraft' (a divert has no desired trajectory)")
+        inp = _inputs(a)
     except (GainsFileError, ValueError) as e:               # ParamsFileError is a ValueError
         print(f"error: {e}", file=sys.stderr)
         return 2
+    res = _run(a, **inp)
+    if isinstance(res, int):                                # an exit code
+        return res
+    _report(a, res, **inp)
+    return 0
 
+
+def _run(a, *, gains, mode, opts, params, spread, dist, drift, divert):
+    """The Monte-Carlo run (or this process's share of a campaign): a result, or an exit code."""
     campaign = bool(a.campaign)
     try:
         if not campaign and (a.coordinator or a.distributed or a.num_processes is not None
@@ -187,8 +211,13 @@ def main(argv=None) -> int:
             return 0
     else:
         res = monte_carlo(key, a.n, gains, mode=mode, params=params, dist=dist, chunk=a.chunk,
-                          progress=_bar, divert=divert, spread=spread, drift=drift, **opts)
-    s, info = res.summary, res.info
+                          progress=_Bar(), divert=divert, spread=spread, drift=drift, **opts)
+    return res
+
+
+def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
+    """The summary table, and the JSON and plot outputs."""
+    s, info, campaign = res.summary, res.info, bool(a.campaign)
     if campaign:
         print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
               f"campaign {a.campaign}: {info['chunks']} chunks of {info['chunk']}, "
@@ -224,4 +253,3 @@ def main(argv=None) -> int:
         plot_monte_carlo(res.metrics, res.inputs, a.plot,
                          f"{a.n} landings, {a.preset} preset, mode {mode}: emulation error")
         print("wrote", a.plot)
-    return 0

@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     rp.add_argument("--inversion", choices=("linear", "coupled"), default="linear",
                     help="reference-stick inversion (default: linear, the paper's)")
     rp.add_argument("--float64", action="store_true", help="run in double precision")
-    rp.add_argument("--params", help="params file (SPEC section 12) of the helicopter model")
+    rp.add_argument("--params", help="params file (docs/model.md section 12) of the helicopter model")
     args = ap.parse_args(argv)
     if args.float64:
         import jax

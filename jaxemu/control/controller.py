@@ -1,4 +1,4 @@
-"""The spacecraft's controller (SPEC sections 2 and 9): Eq. 6 built in, or a landing
+"""The spacecraft's controller (docs/model.md sections 2 and 9): Eq. 6 built in, or a landing
 algorithm under test.
 
 The contract, either of:

@@ -1,4 +1,4 @@
-"""The built-in landing guidance of divert landings (SPEC section 11): a stateful controller.
+"""The built-in landing guidance of divert landings (docs/model.md section 11): a stateful controller.
 
 ZEM/ZEV feedback guidance (Guo, Hawkins & Wie, J. Guidance Control Dyn. 36(1), 2013) in the
 (y, h) plane, with gravity g = (0, -g_s) and the target (y_t, 0) at rest at tf:
@@ -8,14 +8,14 @@ ZEM/ZEV feedback guidance (Guo, Hawkins & Wie, J. Guidance Control Dyn. 36(1), 2
     a    = 6 ZEM / t_go^2 - 2 ZEV / t_go                       (thrust acceleration)
 
 r = (y, h), v = (v_y, w cos phi). The desired total acceleration A = a + g is turned into
-a thrust and a roll demand through the spacecraft's own model (SPEC 2): its heave is
+a thrust and a roll demand through the spacecraft's own model (docs/model.md section 2): its heave is
 d2h/dt2 = cos(phi) (Z/m_s - g_s cos(phi)) - w sin(phi) p and its lateral
 d2y/dt2 = Z sin(phi)/m_s, so the roll demand solves A_y = tan(phi) (A_h + g_s cos^2 phi)
 (three fixed-point steps from the thrust-vector direction), is clipped to +-roll_max and
 rate-limited to roll_rate (the state); the thrust Z = m_s (A_h + g_s cos^2 phi + w sin(phi)
 p) / cos(phi) uses the actual roll, so the vertical channel is exact. The attitude loop of
 Eq. 6 (with the command rate as feed-forward), the mixing of Eq. 5 and the thruster limits
-of SPEC 2 (applied by the rollout) follow.
+of docs/model.md section 2 (applied by the rollout) follow.
 
 State: the rate-limited roll command, the latched target and the latch (the target moves to
 y1 at the first step with t >= t_div and stays). Terminal phase: t_go never drops below

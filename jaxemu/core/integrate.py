@@ -1,4 +1,4 @@
-"""Classic fourth-order Runge-Kutta with a zero-order-hold input (SPEC section 6)."""
+"""Classic fourth-order Runge-Kutta with a zero-order-hold input (docs/model.md section 6)."""
 from __future__ import annotations
 
 from typing import Callable, TypeVar

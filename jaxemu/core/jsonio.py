@@ -1,5 +1,5 @@
 """JSON helpers shared by every file jaxemu writes: atomic writes and the spelling of
-non-finite numbers (SPEC section 13: an infinite value is the string "inf")."""
+non-finite numbers (docs/model.md section 13: an infinite value is the string "inf")."""
 from __future__ import annotations
 
 import json

@@ -1,8 +1,8 @@
 """The static options of a rollout: their allowed values, their defaults (the one home of
 both) and their eager checks.
 
-`OPTIONS` holds every `jaxemu.simulate` keyword a gains file may record, with SPEC's default
-(SPEC sections 5, 6 and 9). The checks raise ValueError/TypeError naming the option, before
+`OPTIONS` holds every `jaxemu.simulate` keyword a gains file may record, with the model's default
+(docs/model.md sections 5, 6 and 9). The checks raise ValueError/TypeError naming the option, before
 anything is compiled.
 """
 from __future__ import annotations
@@ -21,13 +21,13 @@ __all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "OPTIONS", "STATIC_O
            "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
            "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains"]
 
-#: Reference-stick inversions (SPEC section 5).
+#: Reference-stick inversions (docs/model.md section 5).
 INVERSIONS = ("linear", "coupled")
-#: What the reference sticks invert: "desired" (SPEC section 5, the paper's) or "spacecraft"
-#: (beyond SPEC: the spacecraft's simulated state, see `jaxemu.emulation.inversion`).
+#: What the reference sticks invert: "desired" (docs/model.md section 5, the paper's) or "spacecraft"
+#: (beyond the model contract: the spacecraft's simulated state, see `jaxemu.emulation.inversion`).
 REFERENCES = ("desired", "spacecraft")
 
-#: What the helicopter emulates (SPEC 11): "attitude" (h, phi; the paper's) or "position"
+#: What the helicopter emulates (docs/model.md section 11): "attitude" (h, phi; the paper's) or "position"
 #: (h, y; its roll is whatever its thrust vector needs).
 TRACKS = ("attitude", "position")
 
@@ -269,7 +269,10 @@ class Options:
                    inversion=full["inversion"], reference=full["reference"],
                    track=full["track"], adapt=full["adapt"])
 
-    from_json = make
+    @classmethod
+    def from_json(cls, d: dict) -> "Options":
+        """Options from a gains file's "options" (a dict of keywords in their JSON form)."""
+        return cls.make(**d)
 
     def keywords(self) -> dict:
         """Every option as a `jaxemu.simulate` keyword."""
@@ -277,7 +280,11 @@ class Options:
 
     def to_json(self) -> dict:
         """The options that differ from their defaults, in their JSON form."""
-        return options_diff(self.keywords())
+        kw = self.keywords()
+        for k, default in (("lateral_gains", DEFAULT_LATERAL), ("adapt_gains", DEFAULT_ADAPT)):
+            if all(isinstance(v, (int, float)) for v in kw[k]) and tuple(kw[k]) == tuple(default):
+                kw[k] = None
+        return options_diff(kw)
 
     def replace(self, **kw) -> "Options":
         return Options.make(**{**self.keywords(), **kw})

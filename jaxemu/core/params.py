@@ -1,4 +1,4 @@
-"""Physical constants of both plants and their presets (SPEC section 8).
+"""Physical constants of both plants and their presets (docs/model.md section 8).
 
 `Params` is a frozen dataclass registered as a JAX pytree: every constant is a leaf, so
 `vmap` over a batch of `Params` is Monte-Carlo over model uncertainty and `grad` with respect
@@ -23,7 +23,7 @@ __all__ = ["Params", "paper_params", "mars_params", "validate_params", "is_concr
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Constants of the spacecraft and helicopter plants (SPEC section 8). SI units, radians.
+    """Constants of the spacecraft and helicopter plants (docs/model.md section 8). SI units, radians.
 
     Spacecraft (Eq. 4-6):
       g_s [m/s^2] gravity at the spacecraft; m_s [kg] mass; ixx_s [kg m^2] roll inertia;
@@ -69,7 +69,7 @@ class Params:
     roll_min: Any = -0.14
     roll_max: Any = 0.14
 
-    # --- derived constants (SPEC section 3 and 5); work on tracers ---
+    # --- derived constants (docs/model.md section 3 and 5); work on tracers ---
     @property
     def alpha(self):
         """Moment arm of thruster 1 [m] (Eq. 5)."""
@@ -145,7 +145,7 @@ def _build(base: Params, overrides: dict) -> Params:
 
 
 def paper_params(**overrides) -> Params:
-    """The paper's constants (SPEC section 8, `paper` preset), with keyword overrides.
+    """The paper's constants (docs/model.md section 8, `paper` preset), with keyword overrides.
 
     `k_nl` is stored, not derived: overriding `c_atm` or `m_h` changes `z_theta` and
     `theta_hover` and leaves the rotor constant alone.
@@ -154,7 +154,7 @@ def paper_params(**overrides) -> Params:
 
 
 def mars_params(**overrides) -> Params:
-    """Mars preset: `g_s = 3.711`, thrust per thruster in [0, 3000] N (SPEC section 8).
+    """Mars preset: `g_s = 3.711`, thrust per thruster in [0, 3000] N (docs/model.md section 8).
 
     A cubic descent stays feasible only if 6 |z0| / tf^2 <= g_s (no downward thrust).
     """

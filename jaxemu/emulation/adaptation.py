@@ -1,7 +1,7 @@
 """Adaptive emulation (beyond the paper): the emulator learns, while it flies, what its model
 gets wrong (option `adapt` of the stick law).
 
-  * "none": the model as given (SPEC 5).
+  * "none": the model as given (docs/model.md section 5).
   * "disturbance": disturbance observers of the lumped heave and roll accelerations. Heave:
         h' = v,  v' = (Gamma(theta_m) cos(phi) / m_h - g_h + z_w v) + d_h,  d_h' = 0
     with theta_m the model actuator driven by the applied collective stick; roll:

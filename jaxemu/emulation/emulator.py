@@ -21,7 +21,7 @@ __all__ = ["Gains", "emulator_scalings", "PIDState", "pid_init", "pid_step", "Em
 class Gains(NamedTuple):
     """Emulator gains: PID of Eq. 11 (collective), Eq. 12 (roll), D of Eq. 15, D1 of Eq. 16.
 
-    Units depend on the mode's error signal (SPEC section 5). `paper`: the error is in stick
+    Units depend on the mode's error signal (docs/model.md section 5). `paper`: the error is in stick
     radians, so k_* are [-], kd_* [s], ki_* [1/s]. `feedback`: the error is in metres (coll)
     and radians (roll): k_coll [rad/m], kd_coll [rad s/m], ki_coll [rad/(m s)], k_roll [-],
     kd_roll [s], ki_roll [1/s]. `literal`: the error mixes stick radians and newtons (N s^2 for

@@ -1,7 +1,7 @@
-"""Reference sticks: the helicopter's models inverted (paper Section 4, SPEC section 5).
+"""Reference sticks: the helicopter's models inverted (paper Section 4, docs/model.md section 5).
 
 `reference_sticks` inverts the desired trajectory (SPEC); `field_reference_sticks` inverts
-the spacecraft's simulated motion along its closed-loop vector field (beyond SPEC,
+the spacecraft's simulated motion along its closed-loop vector field (beyond the model contract,
 `reference="spacecraft"`). Both use the emulator's `model` constants.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ __all__ = ["theta_reference", "reference_sticks", "field_reference_sticks",
 
 
 def _theta(dh, d2h, phi, model: Params, inversion: str):
-    """theta_ref from the altitude rate, acceleration and roll (SPEC section 5)."""
+    """theta_ref from the altitude rate, acceleration and roll (docs/model.md section 5)."""
     acc = d2h - model.z_w * dh
     if inversion == "linear":
         return model.theta_hover + acc / model.z_theta
@@ -37,7 +37,7 @@ def _roll(dphi, d2phi, model: Params):
 
 
 def theta_reference(traj, t, model: Params, inversion: str = "linear"):
-    """Collective pitch that flies the desired height (SPEC section 5), without derivatives.
+    """Collective pitch that flies the desired height (docs/model.md section 5), without derivatives.
 
     linear (Eq. 8 inverted): theta_hover + (d2h_d - z_w dh_d) / z_theta
     coupled: Gamma_ref = m_h (g_h + d2h_d - z_w dh_d) / cos(phi_d), Eq. 7 solved for theta0.
@@ -66,7 +66,7 @@ def reference_sticks(traj, t, model: Params, inversion: str = "linear"):
 
 
 def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linear"):
-    """Reference sticks along the spacecraft's simulated motion (beyond SPEC; off by default).
+    """Reference sticks along the spacecraft's simulated motion (beyond the model contract; off by default).
 
     The same inversion as `reference_sticks`, but of the spacecraft's own motion instead of
     the desired trajectory: the emulator runs beside the spacecraft simulation, so it knows
@@ -121,11 +121,11 @@ POSITION_ROLL_LIMIT = 1.0
 
 def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
     """Reference sticks that make the helicopter fly the spacecraft's altitude and lateral
-    position (track="position", beyond SPEC, SPEC 11), and the roll they ask for.
+    position (track="position", beyond the model contract, docs/model.md section 11), and the roll they ask for.
 
     Along the spacecraft's closed-loop field (as `field_reference_sticks`), the helicopter's
     planar thrust vector that reproduces the spacecraft's heave and lateral motion, with its
-    own damping (Eq. 7 body, SPEC 3):
+    own damping (Eq. 7 body, docs/model.md section 3):
         T_h = d2h_s + g_h - z_w dh_s,   T_y = d2y_s - y_v dy_s,   phi_pos = atan2(T_y, T_h).
     phi_pos is clipped to +-POSITION_ROLL_LIMIT (1 rad): where the helicopter's rotor thrust
     T_h approaches zero (a descent near its terminal speed g_h / |z_w|, 14 m/s by default)

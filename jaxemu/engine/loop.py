@@ -1,4 +1,4 @@
-"""The rollout engine: one scan over the composed step of the closed loop (SPEC section 6)
+"""The rollout engine: one scan over the composed step of the closed loop (docs/model.md section 6)
 
     controller -> thruster limits -> stick law (references, Eq. 10-16, PID) -> both plants
 
@@ -74,7 +74,7 @@ class ClosedLoop:
                          self.controller.init(x_s, params), dist)
 
     def times(self, k):
-        """t_k = k dt [s] (SPEC section 6)."""
+        """t_k = k dt [s] (docs/model.md section 6)."""
         return jnp.asarray(k).astype(jnp.result_type(float)) * self.dt
 
     def valid_state(self, k):

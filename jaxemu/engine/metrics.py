@@ -1,4 +1,4 @@
-"""Tracking metrics, validity masks and the failure check, each defined once (SPEC section 7).
+"""Tracking metrics, validity masks and the failure check, each defined once (docs/model.md section 7).
 
 Every metric is a reduction of one per-sample term over one mask:
 
@@ -50,7 +50,7 @@ def status_name(code) -> str:
 
 
 class TrackingErrors(NamedTuple):
-    """Emulation errors helicopter - spacecraft and the guidance error z_s - z_d (SPEC section
+    """Emulation errors helicopter - spacecraft and the guidance error z_s - z_d (docs/model.md section
     7), max-abs and RMS over the valid state samples; the means used by the tuning loss; input
     statistics over the valid input steps; the rollout's status."""
     max_ez: Any             # [m]

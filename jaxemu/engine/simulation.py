@@ -1,4 +1,4 @@
-"""`simulate`: fly the closed loop along a landing trajectory (SPEC sections 2-7).
+"""`simulate`: fly the closed loop along a landing trajectory (docs/model.md sections 2-7).
 
 A thin call of the rollout engine (`jaxemu.engine.loop.rollout`): the arguments are checked
 eagerly (ValueError/TypeError naming the argument, before anything compiles), the loop is
@@ -91,10 +91,10 @@ def check_disturbance(disturbance, key):
 def simulate_options(traj, mode="paper", **kw) -> Options:
     """The checked `Options` of a `simulate` call on `traj` (the scenario type's needs too)."""
     options = Options.make(**kw)
-    need = scenario_type(traj).required_reference
+    need = getattr(scenario_type(traj), "required_reference", None)
     if need is not None and options.reference != need:
-        raise ValueError(f"a {type(traj).__name__} needs reference={need!r} (it has no desired "
-                         f"trajectory to invert)")
+        raise ValueError(f'a {type(traj).__name__} needs reference="{need}" (it has no desired '
+                         f'trajectory to invert)')
     return options
 
 
@@ -119,16 +119,16 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
              lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
              adapt_gains=OPTIONS["adapt_gains"], disturbance=None, key=None,
              observer=None):
-    """Fly the closed loop along `traj` (SPEC sections 2-7) and return the `Rollout`.
+    """Fly the closed loop along `traj` (docs/model.md sections 2-7) and return the `Rollout`.
 
     Args:
-      traj: desired trajectory (`landing_trajectory`), or a `DivertLanding` (SPEC 11: the
+      traj: desired trajectory (`landing_trajectory`), or a `DivertLanding` (docs/model.md section 11: the
         built-in guidance flies it, reference="spacecraft" required); a batched one is run
         under `vmap` and gives a batched result.
       gains: emulator `Gains` (`default_gains(mode)`); concrete non-finite gains raise.
       params: the plants' `Params`.
-      dt: step [s]; the run has n = round(tf/dt) steps (SPEC section 6).
-      mode: stick law, "paper" | "literal" | "feedback" (SPEC section 5).
+      dt: step [s]; the run has n = round(tf/dt) steps (docs/model.md section 6).
+      mode: stick law, "paper" | "literal" | "feedback" (docs/model.md section 5).
       saturate: clip the sticks to their limits.
       inversion: reference-stick inversion, "linear" (the paper's) | "coupled".
       controller: replaces Eq. 6 (a landing algorithm under test): a function
@@ -140,16 +140,16 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         not `valid` (its desired trajectory is held at its end there).
       checkpoint: if set, rematerialise the scan in segments of this many steps
         (`jax.checkpoint`): memory of a gradient grows with n/checkpoint, not n.
-      reference: what the reference sticks invert: "desired" (SPEC section 5) or "spacecraft"
-        (beyond SPEC, off by default: the spacecraft's simulated state, exact derivatives by
+      reference: what the reference sticks invert: "desired" (docs/model.md section 5) or "spacecraft"
+        (beyond the model contract, off by default: the spacecraft's simulated state, exact derivatives by
         `jax.jvp` along the closed loop, the controller's state held over the step).
-      track: "attitude" (h, phi: SPEC 5) or "position" (h, y: beyond SPEC, SPEC 11; feedback
+      track: "attitude" (h, phi: docs/model.md section 5) or "position" (h, y: beyond the model contract, docs/model.md section 11; feedback
         mode, reference="spacecraft", inversion="coupled"), with track_weight in [0, 1]
         (1: position, 0: attitude) and lateral_gains (`LateralGains` or its dict; None: the
         default) for the lateral PID.
-      adapt: "none" | "disturbance" | "parameters" (beyond SPEC: `jaxemu.emulation.adaptation`), with
+      adapt: "none" | "disturbance" | "parameters" (beyond the model contract: `jaxemu.emulation.adaptation`), with
         adapt_gains (`AdaptGains` or a dict of some of its fields; None: the defaults).
-      disturbance, key: beyond SPEC, e.g. `GustsAndNoise(...)` with a PRNG `key` (a batch
+      disturbance, key: beyond the model contract, e.g. `GustsAndNoise(...)` with a PRNG `key` (a batch
         uses `fold_in(key, i)` for trajectory i of the flattened batch).
       observer: `SaveRollout()` (default), `SaveMetrics()` (`TrackingErrors` only, memory
         independent of the horizon) or `SaveEvery(k)`.

@@ -1,4 +1,4 @@
-"""Flight logs of the helicopter (SPEC section 12): one CSV per flight segment.
+"""Flight logs of the helicopter (docs/model.md section 12): one CSV per flight segment.
 
 Columns: t [s] (strictly increasing, any spacing), delta_coll, delta_roll [rad] (the sticks
 applied, held from their sample time to the next), z [m, positive down], phi [rad], y [m],

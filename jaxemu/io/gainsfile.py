@@ -1,4 +1,4 @@
-"""The gains file (SPEC section 9): one module reads and writes it, for the tuner, the
+"""The gains file (docs/model.md section 9): one module reads and writes it, for the tuner, the
 evaluator, Monte-Carlo and every later command.
 
     {"schema_version": 2,

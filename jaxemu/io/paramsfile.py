@@ -1,4 +1,4 @@
-"""The params file (SPEC section 12): a helicopter model with its uncertainty, written by the
+"""The params file (docs/model.md section 12): a helicopter model with its uncertainty, written by the
 identification and read by every command that takes `--params FILE`.
 
     {"params": {every Params field: value}, "std": {free name: 1-sigma, absolute},

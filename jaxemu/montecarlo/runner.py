@@ -47,7 +47,7 @@ def gusts_of(dist: ScenarioDist, dt: float) -> GustsAndNoise:
                          dt=dt)
 
 
-#: What divert landings add (SPEC 11's landing at tf).
+#: What divert landings add (docs/model.md section 11's landing at tf).
 DIVERT_METRICS = ("landing_miss_y", "touchdown_speed")
 
 
@@ -167,7 +167,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
 
     `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains`,
     `adapt`, `adapt_gains` are `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
-    `DivertRanges` to draw divert landings from (SPEC 11) instead of trajectories; `drift`: a
+    `DivertRanges` to draw divert landings from (docs/model.md section 11) instead of trajectories; `drift`: a
     `DriftRanges` of time-varying helicopters (`jaxemu.plants.disturbance.PlantDrift`); `controller` replaces Eq. 6 as in `simulate`. `chunk`
     scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
     axis; `progress(done, n)` is called after each chunk. `first` lets several processes

@@ -1,4 +1,4 @@
-"""Disturbances of the closed loop (beyond SPEC; SPEC's model is undisturbed): gusts on the
+"""Disturbances of the closed loop (beyond the model contract; the model's model is undisturbed): gusts on the
 helicopter and noise on the helicopter states the `feedback` law reads.
 
 A disturbance is a component `init(key, params) -> state`,
@@ -38,7 +38,7 @@ class GustState(NamedTuple):
 
 @component
 class NoDisturbance:
-    """Still air and exact measurements (SPEC's model)."""
+    """Still air and exact measurements (the model's model)."""
 
     @property
     def needs_key(self) -> bool:
@@ -98,7 +98,7 @@ def drift_profile(t, horizon):
 
 @component
 class PlantDrift:
-    """A time-varying helicopter (beyond SPEC; the scenario adaptive emulation is for), on top
+    """A time-varying helicopter (beyond the model contract; the scenario adaptive emulation is for), on top
     of another disturbance `inner`:
 
         c_atm(t) = c_atm (1 + c_atm_drift s(t)),   k_nl(t) = k_nl (1 - thrust_sag s(t)),

@@ -37,7 +37,7 @@ class Sticks(NamedTuple):
 
 
 class Wind(NamedTuple):
-    """Air-mass velocity at the helicopter (gusts; 0 in SPEC's model)."""
+    """Air-mass velocity at the helicopter (gusts; 0 in the model's model)."""
     w: Any = 0.0   # upward [m/s]
     v: Any = 0.0   # towards +y [m/s]
 
@@ -49,7 +49,7 @@ class HelicopterInput(NamedTuple):
 
 
 def helicopter_init(h0, phi0, params: Params) -> HelicopterState:
-    """At rest at (h0, phi0), theta0 = theta_hover of `params`, dtheta0 = 0 (SPEC section 6)."""
+    """At rest at (h0, phi0), theta0 = theta_hover of `params`, dtheta0 = 0 (docs/model.md section 6)."""
     h0 = jnp.asarray(h0) + 0.0 * params.m_h
     z = 0.0 * h0
     return HelicopterState(h0, z, jnp.asarray(phi0) + z, z, params.theta_hover + z, z, z, z)
@@ -67,7 +67,7 @@ def helicopter_dynamics(x: HelicopterState, u, params: Params) -> HelicopterStat
     `u` is a `HelicopterInput(sticks, wind)`, or the sticks alone (`Sticks` or any
     `(delta_coll, delta_roll)` pair) in still air. The wind (air-mass velocity [m/s], upward
     and +y) enters through the damping derivatives as z_w (v - w) and y_v (v_y - v)
-    (Monte-Carlo gusts; still air in SPEC's model).
+    (Monte-Carlo gusts; still air in the model's model).
     """
     if isinstance(u, HelicopterInput):
         (d_coll, d_roll), (w_g, v_g) = u.sticks, u.wind
@@ -100,7 +100,7 @@ def helicopter_step(x: HelicopterState, u, params: Params, *, dt):
 
 @component
 class Helicopter:
-    """The helicopter plant as a component (SPEC sections 3 and 6): `step(x_h,
+    """The helicopter plant as a component (docs/model.md sections 3 and 6): `step(x_h,
     HelicopterInput, params) -> (x_next, x_h)` advances over one step `dt` [s], input held."""
 
     dt: float = static(0.01)
@@ -113,7 +113,7 @@ class Helicopter:
 
 
 def transfer_functions(params: Params) -> dict:
-    """Eq. 8 and 9 from the model linearised at hover, phi = 0 (SPEC section 3).
+    """Eq. 8 and 9 from the model linearised at hover, phi = 0 (docs/model.md section 3).
 
     height: Z_h/delta_coll = K4K5 / ((s^2 + K6 s + K7)(s^2 + K8 s + K9)),
             K4K5 = act_b0 z_theta, K6 = act_a1, K7 = act_a0, K8 = -z_w, K9 = 0 (Z_h as altitude)

@@ -74,7 +74,7 @@ def spacecraft_dynamics(x: SpacecraftState, u, params: Params) -> SpacecraftStat
 def spacecraft_acceleration_z(x: SpacecraftState, f1, f2, params: Params):
     """Eq. 15's d2z_s/dt2 = -cos(phi) (-g_s cos(phi) + (F1+F2)/m_s) [m/s^2, positive down].
 
-    SPEC section 5 [decision]: -(dw/dt) cos(phi) from Eq. 4, the w sin(phi) p term dropped.
+    docs/model.md section 5 [decision]: -(dw/dt) cos(phi) from Eq. 4, the w sin(phi) p term dropped.
     """
     c = jnp.cos(x.phi)
     return -c * (-params.g_s * c + (f1 + f2) / params.m_s)
@@ -96,7 +96,7 @@ def spacecraft_step(x: SpacecraftState, t, params: Params, *, dt, controller: Co
 
 @component
 class Spacecraft:
-    """The spacecraft plant as a component (SPEC sections 2 and 6): `step(x_s, (F1, F2),
+    """The spacecraft plant as a component (docs/model.md sections 2 and 6): `step(x_s, (F1, F2),
     params) -> (x_next, x_s)` advances over one step `dt` [s] with the clipped thrusts held."""
 
     dt: float = static(0.01)

@@ -1,4 +1,4 @@
-"""Divert landings (SPEC section 11): the scenario, its feasibility rule, the landing
+"""Divert landings (docs/model.md section 11): the scenario, its feasibility rule, the landing
 criteria, the scenario ranges with a sampler, and the evaluation file.
 
 A `DivertLanding(z0, tf, y1, t_div, phi0=0)` starts at rest at (y = 0, h = -z0, phi = phi0)
@@ -26,12 +26,12 @@ __all__ = ["DivertLanding", "divert_landing", "divert_feasible", "DivertRanges",
            "sample_diverts", "divert_from_unit", "divert_grid", "LandingReport", "landing_report", "read_scenarios",
            "DIVERT_COLUMNS", "LAND_MISS", "LAND_SPEED", "LAND_HEIGHT"]
 
-#: SPEC 11's landing criteria at tf: |y_s - y1| <= LAND_MISS [m], |z_s| <= LAND_HEIGHT [m],
+#: docs/model.md section 11's landing criteria at tf: |y_s - y1| <= LAND_MISS [m], |z_s| <= LAND_HEIGHT [m],
 #: speed sqrt((w cos phi)^2 + v_y^2) <= LAND_SPEED [m/s].
 LAND_MISS = 0.5
 LAND_HEIGHT = 0.5
 LAND_SPEED = 0.5
-#: The evaluation file's columns (SPEC 11); phi0 is optional.
+#: The evaluation file's columns (docs/model.md section 11); phi0 is optional.
 DIVERT_COLUMNS = ("z0", "tf", "y1", "t_div")
 
 
@@ -52,7 +52,7 @@ class DivertLanding:
 
 
 def divert_feasible(z0, tf, y1, t_div, g_s: float = 9.81):
-    """SPEC 11: 6|z0|/tf^2 <= 0.8 g_s, 0 <= t_div, tf - t_div >= 4 s and
+    """docs/model.md section 11: 6|z0|/tf^2 <= 0.8 g_s, 0 <= t_div, tf - t_div >= 4 s and
     6|y1|/(tf - t_div)^2 <= 3 m/s^2 (NumPy or JAX arrays; a hair of slack for rounding)."""
     xp = jnp if any(isinstance(v, jax.Array) for v in (z0, tf, y1, t_div)) else np
     z0, tf, y1, t_div = (xp.asarray(v) for v in (z0, tf, y1, t_div))
@@ -74,7 +74,7 @@ def _why_infeasible(z0, tf, y1, t_div, g_s):
 
 def divert_landing(z0, tf, y1, t_div, phi0=0.0, *, g_s: float = 9.81) -> DivertLanding:
     """A `DivertLanding`, arguments broadcast together; concrete values are checked: finite,
-    z0 < 0, tf > 0, and feasible (SPEC 11, with the spacecraft's g_s), else ValueError."""
+    z0 < 0, tf > 0, and feasible (docs/model.md section 11, with the spacecraft's g_s), else ValueError."""
     args = dict(z0=z0, tf=tf, y1=y1, t_div=t_div, phi0=phi0)
     try:
         shape = np.broadcast_shapes(*(np.shape(v) for v in args.values()))
@@ -107,7 +107,7 @@ class DivertRanges:
     (feasible part only): z0 [m], tf [s], t_div as a fraction of tf - 4 s (the latest
     announcement that leaves 4 s), y1 [m] (|y1| also bounded by the lateral rule), phi0
     [rad], and max_descent [m/s], a bound on the cubic-like descent's peak rate 1.5 |z0| / tf
-    beyond SPEC's rule: the helicopter's rotor thrust T_h = g_h + d2h - z_w dh falls with the
+    beyond the model contract's rule: the helicopter's rotor thrust T_h = g_h + d2h - z_w dh falls with the
     descent rate (zero at its terminal speed g_h/|z_w| = 14 m/s), and with it the lateral
     acceleration any roll can give, so position emulation needs the descent well below that
     (docs/divert.md: the envelope)."""
@@ -145,7 +145,7 @@ class DivertRanges:
 
 def divert_from_unit(u, r: DivertRanges, g_s: float = 9.81) -> DivertLanding:
     """The scenario at unit coordinates u = (u_tf, u_z0, u_tdiv, u_y1, u_phi0) in [0, 1]^5:
-    tf on its range, z0 on the feasible part of its range given tf (SPEC's rule and
+    tf on its range, z0 on the feasible part of its range given tf (the model's rule and
     max_descent), t_div on its fraction range of [0, tf - 4], y1 on the feasible part of its
     range given tf - t_div, phi0 on its range. Every such scenario is feasible."""
     u_tf, u_z, u_f, u_y, u_p = (u[..., i] for i in range(5))
@@ -183,7 +183,7 @@ def divert_grid(r: DivertRanges, shape=(4, 4, 3, 4), g_s: float = 9.81) -> Diver
 
 
 class LandingReport(NamedTuple):
-    """SPEC 11's landing of one scenario, from the spacecraft state at tf."""
+    """docs/model.md section 11's landing of one scenario, from the spacecraft state at tf."""
     miss_y: Any          # |y_s(tf) - y1| [m]
     height: Any          # |z_s(tf)| [m]
     speed: Any           # sqrt((w cos phi)^2 + v_y^2) at tf [m/s]
@@ -191,7 +191,7 @@ class LandingReport(NamedTuple):
 
 
 def landing_report(x_s_final, landing: DivertLanding) -> LandingReport:
-    """The landing criteria of SPEC 11 for the spacecraft state at tf."""
+    """The landing criteria of docs/model.md section 11 for the spacecraft state at tf."""
     miss = jnp.abs(x_s_final.y - landing.y1)
     height = jnp.abs(x_s_final.h)
     speed = jnp.sqrt((x_s_final.w * jnp.cos(x_s_final.phi)) ** 2 + x_s_final.v_y**2)
@@ -200,7 +200,7 @@ def landing_report(x_s_final, landing: DivertLanding) -> LandingReport:
 
 
 def read_scenarios(path: str, g_s: float = 9.81) -> DivertLanding:
-    """The evaluation file (SPEC 11): CSV with header z0,tf,y1,t_div (optional phi0), one
+    """The evaluation file (docs/model.md section 11): CSV with header z0,tf,y1,t_div (optional phi0), one
     scenario a row. A missing column, a non-numeric or non-finite value, t_div >= tf or an
     infeasible row is a ValueError naming the file and the row (1 = the first data row)."""
     try:

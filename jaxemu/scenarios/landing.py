@@ -194,7 +194,7 @@ def perturbed_params(params: Params, scale) -> Params:
 
 @dataclasses.dataclass(frozen=True)
 class DriftRanges:
-    """Monte-Carlo `--drift` (beyond SPEC): each scenario's helicopter drifts during the landing
+    """Monte-Carlo `--drift` (beyond the model contract): each scenario's helicopter drifts during the landing
     (`jaxemu.plants.disturbance.PlantDrift`, a ramp over the landing's tf) with
     c_atm_drift ~ U(-c_atm, c_atm) and thrust_sag ~ U(0, sag), drawn from the scenario's key
     (sub-stream `jaxemu.montecarlo.runner.DRIFT_STREAM`). c_atm, sag [-]: relative."""

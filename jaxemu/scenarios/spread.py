@@ -2,7 +2,7 @@
 covariance (multivariate normal) instead of the default uniform relative spreads of
 `ScenarioDist` (`--spread identified` of Monte-Carlo and robust tuning).
 
-The params file (SPEC 12) gives the mean (its "params"), the free constants ("free"), their
+The params file (docs/model.md section 12) gives the mean (its "params"), the free constants ("free"), their
 absolute 1-sigma ("std") and correlation ("correlation"): cov = diag(std) C diag(std). A draw
 is mean + L xi with L the Cholesky factor of cov and xi standard normal, from an explicit key.
 """
