@@ -41,6 +41,11 @@ def _pump(stream, out, prefix):
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv in (["-h"], ["--help"]):
+        print("usage: python -m jaxemu.launch --processes N [--port P] -- montecarlo ARGS\n\n"
+              "N local processes of `python -m jaxemu.montecarlo ARGS --campaign DIR` joined "
+              "by jax.distributed on 127.0.0.1:P")
+        return 0
     if "--" not in argv:
         print("usage: python -m jaxemu.launch --processes N [--port P] -- montecarlo ARGS",
               file=sys.stderr)

@@ -84,8 +84,8 @@ class EmulationLayer:
                        "track": self.track})
         check_law(self.law)
         if self.track == "position" and not law_closes_loop(self.law):
-            raise ValueError('track="position" closes its loop on the helicopter: it needs a '
-                             'law that does (mode="feedback")')
+            raise ValueError('track="position" closes its loop on the helicopter: it needs '
+                             'mode="feedback" (or a law that closes its loop)')
         validate_params(self.model, "model")
         if self.reference == "desired" and self.desired is None:
             raise ValueError('reference="desired" needs a desired trajectory to invert')

@@ -161,8 +161,8 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
                                adapt_gains=adapt_gains)
     law = make_law(mode, gains)
     if options.track == "position" and not law_closes_loop(law):
-        raise ValueError('track="position" closes its loop on the helicopter: it needs a law '
-                         'that does (mode="feedback")')
+        raise ValueError('track="position" closes its loop on the helicopter: it needs mode='
+                         '"feedback" (or a law that closes its loop)')
     validate_params(params, "params")
     controller = as_controller(controller)
     check_positive_int("n_steps", n_steps, allow_none=True)
