@@ -2,7 +2,7 @@
 would (batched arrays, one Python loop over time, classic RK4), and the closed loop through
 `scipy.integrate.solve_ivp` one trajectory at a time.
 
-Both cover the three stick laws with the linear inversion (SPEC's defaults), stick saturation
+Both cover the three stick laws with the linear inversion (the model's defaults), stick saturation
 and the desired-trajectory reference; they reduce the run to max/RMS e_z and e_phi on the fly.
 """
 from __future__ import annotations
