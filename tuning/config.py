@@ -12,12 +12,13 @@ from jaxemu.scenarios.divert import DivertRanges
 from jaxemu.analysis.requirements import MarginRequirements
 
 from .batches import default_ranges
+from .kinds import KINDS, scenario_kind
 from .loss import LossConfig
 
 __all__ = ["TuneConfig", "PROTOCOLS", "SCENARIOS"]
 
 PROTOCOLS = ("joint", "paper")
-SCENARIOS = ("landing", "divert")
+SCENARIOS = tuple(KINDS)      # the registered scenario kinds (tuning.kinds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,17 +95,17 @@ class TuneConfig:
                              "and 'literal' the PID closes no loop through the helicopter")
         if not (isinstance(self.margin_weight, (int, float)) and self.margin_weight > 0):
             raise ValueError(f"margin_weight must be > 0, got {self.margin_weight!r}")
-        if self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+        kind = scenario_kind(self.scenario)
         full = {**je.OPTIONS, **self.options}
-        if self.scenario == "divert":
-            if full["reference"] != "spacecraft":
-                raise ValueError("divert landings have no desired trajectory to invert: they "
-                                 "need --reference spacecraft")
-            if self.protocol != "joint":
-                raise ValueError("divert landings tune with protocol 'joint'")
-            if self.divert_ranges is None:
-                object.__setattr__(self, "divert_ranges", DivertRanges())
+        need = kind.required_reference
+        if need is not None and full["reference"] != need:
+            raise ValueError(f"{kind.name} scenarios have no desired trajectory to invert: "
+                             f"they need --reference {need}")
+        if self.protocol == "paper" and kind.name != "landing":
+            raise ValueError(f"{kind.name} scenarios tune with protocol 'joint' (the paper "
+                             "protocol's trial 1 is a landing)")
+        if getattr(self, kind.ranges_field) is None:
+            object.__setattr__(self, kind.ranges_field, kind.ranges_type())
         if full["adapt"] != "none" and self.protocol != "joint":
             raise ValueError("--adapt tunes its numbers with the gains: protocol 'joint' only")
         if full["track"] == "position" and self.mode != "feedback":
@@ -136,8 +137,18 @@ class TuneConfig:
         return self.options.get("track", je.OPTIONS["track"])
 
     @property
+    def kind(self):
+        """The `tuning.kinds.ScenarioKind` of `scenario`."""
+        return scenario_kind(self.scenario)
+
+    @property
+    def scenario_ranges(self):
+        """The ranges of the training scenarios (`ranges` or `divert_ranges`)."""
+        return getattr(self, self.kind.ranges_field)
+
+    @property
     def tf_max(self) -> float:
-        return (self.divert_ranges.tf[1] if self.scenario == "divert" else self.ranges.tf[1])
+        return self.scenario_ranges.tf[1]
 
     @property
     def height_scales(self) -> tuple:

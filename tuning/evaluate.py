@@ -19,16 +19,17 @@ import math
 import sys
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import jaxemu as je
-from jaxemu.scenarios.divert import DivertLanding, landing_report, read_scenarios
+from jaxemu.engine.scenario import scenario_type
+from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import GainsFileError, read_gains_file
 from jaxemu.core.jsonio import write_json_atomic
 from jaxemu.core.options import OPTIONS
 
-from .batches import Ranges, default_ranges, heldout_batch, heldout_diverts, read_cases
+from .batches import default_ranges, read_cases
+from .kinds import kind_of, scenario_kind
 
 __all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS"]
 
@@ -40,18 +41,11 @@ NPZ_KEYS = ("t", "f1", "f2", "delta_coll", "delta_roll", "z_s", "y_s", "phi_s", 
 
 def _columns(cases):
     """The scenario columns of a batch (NumPy float64), in the CSV's names."""
-    names = (("z0", "tf", "y1", "t_div", "phi0") if isinstance(cases, DivertLanding)
-             else ("z0", "phi0", "tf"))
-    shape = cases.shape
-    return {k: np.broadcast_to(np.asarray(getattr(cases, k), float), shape).reshape(-1)
-            for k in names}
+    return kind_of(cases).to_columns(cases)
 
 
 def _take(cases, cols, sl):
-    if isinstance(cases, DivertLanding):
-        return DivertLanding(*(jnp.asarray(cols[k][sl]) for k in
-                               ("z0", "tf", "y1", "t_div", "phi0")))
-    return je.landing_trajectory(cols["z0"][sl], cols["phi0"][sl], cols["tf"][sl])
+    return kind_of(cases).from_columns({k: v[sl] for k, v in cols.items()})
 
 
 def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
@@ -62,15 +56,15 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
     params = je.paper_params() if params is None else params
     opts = {**OPTIONS, **options}
     n = je.n_steps_for(cases.tf, opts["dt"])
-    divert = isinstance(cases, DivertLanding)
+    landing = scenario_type(cases).landing
 
     @jax.jit
     def run(tr):
         e = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n,
                                            observer=je.SaveMetrics(), **opts))(tr)
         out = {**{k: getattr(e, k) for k in CASE_KEYS}, "diverged": e.diverged}
-        if divert:
-            rep = landing_report(e.final_spacecraft, tr)
+        rep = landing(tr, e.final_spacecraft)
+        if rep is not None:                     # a scenario with a landing check
             out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
                        landed=rep.landed)
         return out
@@ -136,12 +130,13 @@ def summarise(res: dict) -> dict:
 
 
 def _default_cases(gf):
+    """The held-out set of the file's training scenario kind and ranges."""
     cfg = gf.get("config", {})
-    if cfg.get("scenario") == "divert":
-        from jaxemu.scenarios.divert import DivertRanges
-        return heldout_diverts(DivertRanges.from_dict(cfg["divert_ranges"]))
-    ranges = Ranges.from_dict(cfg["ranges"]) if "ranges" in cfg else default_ranges(gf["mode"])
-    return heldout_batch(ranges)
+    kind = scenario_kind(cfg.get("scenario", "landing"))
+    stored = cfg.get(kind.ranges_field)
+    ranges = (kind.ranges_type.from_dict(stored) if stored is not None
+              else default_ranges(gf["mode"]) if kind.name == "landing" else kind.ranges_type())
+    return kind.heldout(ranges, None)
 
 
 def main(argv=None) -> int:
@@ -169,9 +164,10 @@ def main(argv=None) -> int:
         else:
             cases = _default_cases(gf)
         options = dict(gf["options"])
-        if isinstance(cases, DivertLanding) and options.get("reference") != "spacecraft":
-            raise ValueError(f"{args.file} was not made for divert landings: they need "
-                             f"reference='spacecraft' (its options: {options})")
+        need = scenario_type(cases).required_reference
+        if need is not None and options.get("reference", OPTIONS["reference"]) != need:
+            raise ValueError(f"{args.file} was not made for {kind_of(cases).name} scenarios: "
+                             f"they need reference={need!r} (its options: {options})")
     except (GainsFileError, ParamsFileError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -7,7 +7,6 @@ from __future__ import annotations
 import functools
 import signal
 import sys
-import time
 
 from tqdm import tqdm
 
@@ -21,7 +20,6 @@ from jaxemu.io.gainsfile import (GainsFileError, decode_tree, encode_tree, gains
 
 from jaxemu.analysis.requirements import margin_penalty
 
-from .batches import divert_batch, grid_batch, heldout_diverts, random_batch
 from .config import TuneConfig
 from .loss import batch_loss, merged_numeric
 from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvature_scales,
@@ -32,16 +30,12 @@ __all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree"]
 
 
 def training_batch(cfg: TuneConfig):
-    """The fixed training batch: trajectories over cfg.ranges, or divert landings."""
-    if cfg.scenario == "divert":
-        if cfg.grid:
-            k = max(2, round(cfg.batch ** (1 / 4)))
-            return heldout_diverts(cfg.divert_ranges, (k, k, k, k))
-        return divert_batch(jax.random.PRNGKey(cfg.seed), cfg.batch, cfg.divert_ranges)
+    """The fixed training batch of cfg's scenario kind (`tuning.kinds`): random draws from
+    its ranges, or a grid of about cfg.batch."""
+    kind, ranges = cfg.kind, cfg.scenario_ranges
     if cfg.grid:
-        k = max(2, round(cfg.batch ** (1 / 3)))
-        return grid_batch(cfg.ranges, (k, k, k))
-    return random_batch(jax.random.PRNGKey(cfg.seed), cfg.batch, cfg.ranges)
+        return kind.grid(ranges, cfg.batch)
+    return kind.train(jax.random.PRNGKey(cfg.seed), cfg.batch, ranges)
 
 
 def start_tree(cfg: TuneConfig):
@@ -164,20 +158,15 @@ def _objective(cfg: TuneConfig, batch, scales, params, controller):
 
 
 def robust_batch(cfg: TuneConfig, step: int, params):
-    """The fresh uncertain batch of `step`: trajectories from cfg.ranges (or divert landings
-    from cfg.divert_ranges) and perturbed plant constants (`jaxemu.ScenarioDist`'s default
+    """The fresh uncertain batch of `step`: scenarios of cfg's kind from its ranges
+    (`ScenarioKind.robust`) and perturbed plant constants (`jaxemu.ScenarioDist`'s default
     spreads), from fold_in(seed, step)."""
     from jaxemu.scenarios.landing import ScenarioDist, perturbed_params, sample_scenarios
     r = cfg.ranges
     dist = ScenarioDist(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax)
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
-    if cfg.scenario == "divert":
-        from jaxemu.scenarios.divert import sample_diverts
-        traj = sample_diverts(jax.random.fold_in(key, 1), jnp.arange(cfg.batch),
-                              cfg.divert_ranges)
-    else:
-        traj = je.landing_trajectory(sc.z0, sc.phi0, sc.tf)
+    traj = cfg.kind.robust(key, cfg.batch, cfg.scenario_ranges, sc)
     if cfg.spread == "identified":
         spread = cfg.identified_spread()
         keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(key, 2), i))(
@@ -253,9 +242,7 @@ def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, 
             "grad": encode_tree(state.grad), "best_loss": best_loss,
             "best_theta": encode_tree(best_theta), "scales": [float(s) for s in scales],
             "stage1_theta": None if stage1_theta is None else encode_tree(stage1_theta)}
-    extra = ({"scenario": {"kind": "divert", "ranges": cfg.divert_ranges.to_dict()}}
-             if cfg.scenario == "divert" else {"scenario": {"kind": "landing",
-                                                            "ranges": cfg.ranges.to_dict()}})
+    extra = {"scenario": {"kind": cfg.scenario, "ranges": cfg.scenario_ranges.to_dict()}}
     return gains_payload(cfg.mode, gains, options, **extra,
                          protocol=cfg.protocol, loss_history=history, config=cfg.to_dict(),
                          seed=cfg.seed, versions=versions(), rejected_steps=rejected,

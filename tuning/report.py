@@ -5,11 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 import jaxemu as je
-from jaxemu.io.plots import plot_rollout
-
 from jaxemu.io.gainsfile import decode_tree
 
-from .batches import heldout_batch, heldout_diverts
 from .evaluate import evaluate_cases, summarise
 from .optim import from_theta
 
@@ -22,10 +19,7 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
     """{"start"|"tuned": {"train"|"heldout": summary}}, the worst held-out case and the
     largest helicopter roll on the held-out set of each gain set. `tuned_options`: the tuned
     file's options (with tuned lateral gains), default cfg.options."""
-    if cfg.scenario == "divert":
-        held = heldout_diverts(cfg.divert_ranges)
-    else:
-        held = heldout_batch(cfg.ranges, train)
+    held = cfg.kind.heldout(cfg.scenario_ranges, train)
     opts = {"start": cfg.options, "tuned": cfg.options if tuned_options is None
             else tuned_options}
     out, worst, roll = {}, None, {}
@@ -39,9 +33,7 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
             if name == "tuned" and set_name == "heldout":
                 key = "max_ey" if cfg.track == "position" else "max_ez"
                 i = int(np.nanargmax(np.where(res["diverged"], np.inf, res[key])))
-                cols = ("z0", "tf", "y1", "t_div", "phi0") if cfg.scenario == "divert" \
-                    else ("z0", "phi0", "tf")
-                worst = {k: float(res[k][i]) for k in cols}
+                worst = {k: float(res[k][i]) for k in cfg.kind.columns}
     out["worst_heldout"] = worst
     out["max_roll_heldout"] = roll
     return out
@@ -164,23 +156,9 @@ def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None,
                options: dict | None = None) -> str:
     params = je.paper_params() if params is None else params
     opts = dict(cfg.options if options is None else options)
-    if cfg.scenario == "divert":
-        from jaxemu.scenarios.divert import DivertLanding
-        from jaxemu.io.plots import plot_divert
-        ld = DivertLanding(**case)
-        r = je.simulate(ld, gains, params, mode=cfg.mode, **opts)
-        e = je.tracking_errors(r)
-        title = (f"Worst held-out divert with tuned gains: z0 = {case['z0']:.0f} m, tf = "
-                 f"{case['tf']:.1f} s, y1 = {case['y1']:.1f} m at t_div = {case['t_div']:.1f} s; "
-                 f"max|e_z| {float(e.max_ez):.3g} m, max|e_y| {float(e.max_ey):.3g} m")
-        return plot_divert(r, ld, path, title)
-    tr = je.landing_trajectory(case["z0"], case["phi0"], case["tf"])
-    r = je.simulate(tr, gains, params, mode=cfg.mode, **opts)
-    e = je.tracking_errors(r)
-    title = (f"Worst held-out case with tuned gains ({cfg.mode} mode): z0 = {case['z0']:.0f} m, "
-             f"phi0 = {case['phi0']:.3f} rad, tf = {case['tf']:.1f} s, "
-             f"max|e_z| = {float(e.max_ez):.3g} m")
-    return plot_rollout(r, path, title)
+    sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})
+    r = je.simulate(sc, gains, params, mode=cfg.mode, **opts)
+    return cfg.kind.plot(r, sc, case, cfg.mode, path)
 
 
 def stage1_gains(payload) -> je.Gains | None:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.components import check_finite, component, static
+from ..core.components import check_finite, component, is_pytree_object, static
 from ..core.params import Params
 from ..plants.spacecraft import SpacecraftState, clip_thrust, spacecraft_dynamics, wrench_to_thrust
 
@@ -74,11 +74,6 @@ def trajectory_controller(traj) -> TrajectoryController:
     return TrajectoryController(traj)
 
 
-def _is_pytree_object(c) -> bool:
-    leaves = jax.tree_util.tree_leaves(c)
-    return not (len(leaves) == 1 and leaves[0] is c)
-
-
 def as_controller(c, name: str = "controller"):
     """The controller contract, checked eagerly: a function becomes a `FunctionController`; an
     object with `init` and `step` must be a registered pytree (e.g. `jaxemu.component`) whose
@@ -86,7 +81,7 @@ def as_controller(c, name: str = "controller"):
     if c is None:
         return None
     if callable(getattr(c, "init", None)) and callable(getattr(c, "step", None)):
-        if not _is_pytree_object(c):
+        if not is_pytree_object(c):
             raise TypeError(
                 f"{name} {type(c).__name__} has init/step but is not a JAX pytree: register it "
                 "(jaxemu.component, or jax.tree_util.register_dataclass) so that its numbers "

@@ -43,6 +43,12 @@ def component(cls):
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
 
 
+def is_pytree_object(x) -> bool:
+    """True when `x` is a registered pytree node (its numbers are leaves), not a leaf."""
+    leaves = jax.tree_util.tree_leaves(x)
+    return not (len(leaves) == 1 and leaves[0] is x)
+
+
 def is_concrete(x) -> bool:
     """True when no leaf of `x` is a tracer (so it can be checked eagerly)."""
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))

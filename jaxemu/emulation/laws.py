@@ -25,13 +25,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
-from ..core.components import check_finite, component
+from ..core.components import check_finite, component, is_pytree_object
 from ..core.params import Params
-from .emulator import (EmulatorOutput, EmulatorState, Gains, PIDState, advance_integral,
-                       emulator_init, emulator_scalings, pid_init, pid_step)
+from .emulator import (EmulatorOutput, EmulatorState, Gains, advance_integral,
+                       emulator_scalings, pid_init, pid_step)
 
 __all__ = ["MODES", "check_mode", "LawInput", "PaperLaw", "LiteralLaw", "FeedbackLaw", "LawEntry", "LAWS",
            "register_law", "law_entry", "make_law", "default_gains", "check_law",
@@ -56,10 +55,6 @@ class LawInput(NamedTuple):
                               # track="position" the thrust-vector roll plus the lateral PID's
 
 
-def _two_pids(params, model):
-    return (pid_init(), pid_init())
-
-
 @component
 class _PIDLaw:
     """The PID of Eq. 11/12 on both channels with Eq. 15/16's D terms (`gains`: `Gains`)."""
@@ -68,7 +63,7 @@ class _PIDLaw:
     closes_loop = False
 
     def init(self, params: Params, model: Params):
-        return _two_pids(params, model)
+        return (pid_init(), pid_init())
 
     def newrefs(self, obs: LawInput):
         """Eq. 15/16: delta_newref = delta_ref + D d2z_s/dt2, + D1 phi_s."""
@@ -153,17 +148,12 @@ def default_gains(mode: str = "paper") -> Gains:
     return law_entry(mode).default_gains
 
 
-def _is_pytree_object(x) -> bool:
-    leaves = jax.tree_util.tree_leaves(x)
-    return not (len(leaves) == 1 and leaves[0] is x)
-
-
 def check_law(law, name: str = "mode"):
     """A law object, checked eagerly: init/step, a registered pytree, finite numbers."""
     if not (callable(getattr(law, "init", None)) and callable(getattr(law, "step", None))):
         raise TypeError(f"{name} must be one of {tuple(LAWS)} or a stick-law object with "
                         f"init(params, model) and step(state, obs), got {type(law).__name__}")
-    if not _is_pytree_object(law):
+    if not is_pytree_object(law):
         raise TypeError(f"{name} {type(law).__name__} has init/step but is not a JAX pytree: "
                         "register it (jaxemu.component) so that its numbers are leaves")
     return check_finite(law, name)
@@ -218,8 +208,8 @@ register_law("paper", PaperLaw, _DEFAULTS["paper"])
 register_law("literal", LiteralLaw, _DEFAULTS["literal"])
 register_law("feedback", FeedbackLaw, _DEFAULTS["feedback"])
 
-#: The built-in stick laws' names (docs/model.md section 5).
-MODES = ("paper", "literal", "feedback")
+#: The built-in stick laws' names (docs/model.md section 5), in their registration order.
+MODES = tuple(LAWS)
 
 
 def check_mode(mode) -> str:
