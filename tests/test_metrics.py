@@ -82,17 +82,29 @@ def test_first_failure_is_the_first_failing_step(params):
 
 
 def test_bounds_give_their_own_status(params):
+    """Each bound gives its own status at the first step past it, recomputed from the stored
+    states (roll) or from the closed form of the motion (position)."""
     bad = je.Gains(-50.0, 0.0, 0.0, -50.0, 0.0, 0.0, 0.0, 0.0)
     r = je.simulate(je.paper_trial(1), bad, params, mode="feedback", saturate=False)
-    assert int(r.status) in (je.Status.POSITION_BOUND, je.Status.ROLL_BOUND, je.Status.NON_FINITE)
-    k = int(r.first_failure)
-    assert k > 0 and bool(r.diverged)
-    x_h = jax.tree_util.tree_map(lambda a: np.asarray(a), r.helicopter)
-    # nothing failed before step k, and step k fails as reported
-    before = max(np.max(np.abs(x_h.phi[:k])), np.max(np.abs(np.asarray(r.phi_s[:k]))))
-    assert before <= je.DIVERGE_ROLL and np.max(np.abs(x_h.h[:k])) <= je.DIVERGE_POSITION
-    if int(r.status) == je.Status.ROLL_BOUND:
-        assert abs(x_h.phi[k]) > je.DIVERGE_ROLL
+    # the roll loop's negative gains throw the helicopter over within 0.25 s; its altitude
+    # stays near 150 m, far inside the position bound, and nothing is non-finite by then
+    assert int(r.status) == je.Status.ROLL_BOUND and bool(r.diverged)
+    roll = np.maximum(np.abs(np.asarray(r.phi_h)), np.abs(np.asarray(r.phi_s)))
+    k = int(np.argmax(roll > je.DIVERGE_ROLL))
+    assert roll[k] > je.DIVERGE_ROLL and int(r.first_failure) == k == 25
+    assert np.max(np.abs(np.asarray(r.z_h[:k + 1]))) <= je.DIVERGE_POSITION
+    # position: equal thrusts of 250 m/s^2 net upward from 30 m at rest, no roll:
+    # h(t) = 30 + 125 t^2 (RK4 is exact on it) passes 10 km first at step 894
+    a = 250.0
+    f = 0.5 * params.m_s * (a + params.g_s)
+    up = lambda t, x, p: (f + 0.0 * t, f + 0.0 * t)
+    r = je.simulate(je.landing_trajectory(-30.0, 0.0, 10.0), je.default_gains("feedback"),
+                    params, mode="feedback", controller=up)
+    kk = np.arange(1001)
+    k = int(np.argmax(30.0 + 0.5 * a * (kk * 0.01) ** 2 > je.DIVERGE_POSITION))
+    assert k == 894
+    assert int(r.status) == je.Status.POSITION_BOUND and int(r.first_failure) == k
+    assert je.status_name(r.status) == "position-bound"
     good = je.simulate(je.paper_trial(1), je.default_gains("feedback"), params, mode="feedback")
     assert int(good.status) == 0 and int(good.first_failure) == -1
 

@@ -76,15 +76,38 @@ def test_drift_draws_within_its_ranges_and_changes_the_error():
     assert not np.allclose(a.metrics["max_ez"], b.metrics["max_ez"])
 
 
-def test_percentiles_are_ordered_and_counts_consistent():
-    r = monte_carlo(jax.random.PRNGKey(3), 200, G, dist=SHORT)
-    for k, s in r.summary.items():
-        if k == "count" or s is None:
-            continue
-        assert s["p50"] <= s["p90"] <= s["p99"] <= s["max"], k
-    c = r.summary["count"]
-    assert c["n"] == 200 and c["within_0.1m"] <= c["within_1m"] <= c["within_5m"] <= 200
-    assert np.all(r.inputs["tf"] >= 3.0) and np.all(6 * np.abs(r.inputs["z0"]) / r.inputs["tf"]**2 <= 12 + 1e-4)
+def test_summary_equals_numpy_over_a_plain_re_simulation(x64):
+    """The summary (mean, std, p50/p90/p99, max of each metric; the counts) equals NumPy's over
+    the metrics of a plain `jaxemu.simulate` of each scenario with the same draws: the
+    trajectory and the plant constants from the returned inputs, the emulator on the nominal
+    model (no gusts: the draws are then all a scenario has)."""
+    import dataclasses
+    dist = SHORT.replace(gust_w=0.0, gust_v=0.0)
+    n = 6
+    r = monte_carlo(jax.random.PRNGKey(3), n, G, dist=dist)
+    p = je.paper_params()
+    assert np.all((r.inputs["tf"] >= 3.0) & (r.inputs["tf"] <= 4.0))
+    assert np.all(6 * np.abs(r.inputs["z0"]) / r.inputs["tf"] ** 2 <= 12 + 1e-9)
+    names = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_guidance", "saturated_fraction")
+    per = {k: [] for k in names}
+    for i in range(n):
+        plant = dataclasses.replace(p, **{u: float(r.inputs[u][i])
+                                          for u in je.montecarlo.UNCERTAIN})
+        assert plant.m_h != p.m_h                       # the draw really perturbs the plant
+        tr = je.landing_trajectory(r.inputs["z0"][i], r.inputs["phi0"][i], r.inputs["tf"][i])
+        e = je.tracking_errors(je.simulate(tr, G, plant, mode="feedback", model=p,
+                                           n_steps=r.info["steps"]))
+        for k in names:
+            per[k].append(float(getattr(e, k)))
+    for k in names:
+        v = np.array(per[k])
+        expect = {"mean": v.mean(), "std": v.std(), "max": v.max(),
+                  **{f"p{q}": np.percentile(v, q) for q in (50, 90, 99)}}
+        for q, x in expect.items():
+            assert r.summary[k][q] == pytest.approx(x, rel=1e-9, abs=1e-15), (k, q)
+    m = np.array(per["max_ez"])
+    assert r.summary["count"] == {"n": n, "diverged": 0, **{f"within_{w}m": int(np.sum(m <= w))
+                                                            for w in (0.1, 1, 5)}}
 
 
 _SCRIPT = """
