@@ -34,7 +34,8 @@ from .engine.loop import ClosedLoop, LoopState, rollout
 from .engine.simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
 from .scenarios.landing import spacecraft_init, Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
 from .scenarios.divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
-                     sample_diverts, landing_report, read_scenarios)
+                     sample_diverts, landing_report, read_scenarios, V_ENV, divert_refusal,
+                     within_envelope, check_diverts)
 from .control.guidance import DivertGuidance
 from .core.options import TRACKS, LateralGains, DEFAULT_LATERAL
 from .analysis.linear import LinearModel, linearize
@@ -146,6 +147,10 @@ __all__ = [
     "DivertLanding",
     "divert_landing",
     "divert_feasible",
+    "V_ENV",
+    "divert_refusal",
+    "within_envelope",
+    "check_diverts",
     "DivertRanges",
     "sample_diverts",
     "landing_report",

@@ -84,20 +84,46 @@ def heldout_batch(ranges: Ranges, train: je.Trajectory | None = None,
     return _traj(*(H[~clash].T))
 
 
-def read_cases(path: str) -> je.Trajectory:
-    """Trajectories from a CSV with columns z0, phi0, tf (one trajectory a row)."""
+CASE_COLUMNS = ("z0", "phi0", "tf")
+
+
+def read_cases(path: str, amax: float = Ranges.amax) -> je.Trajectory:
+    """Trajectories from a CSV with header z0,phi0,tf (other columns ignored), one a row. A
+    row with fewer or more cells than the header, a non-numeric or non-finite value, z0 >= 0
+    (at or below the ground), tf <= 0 or an infeasible landing (6 |z0| / tf^2 > amax, the
+    rule tuning ranges obey) is a ValueError naming the file, the row (1 = the first data
+    row) and the column."""
     try:
         with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
+            rows = list(csv.reader(f))
     except OSError as e:
         raise ValueError(f"cannot read cases file {path!r}: {e.strerror}") from None
-    if not rows or not {"z0", "phi0", "tf"} <= set(rows[0]):
-        raise ValueError(f"cases file {path!r} needs a header with columns z0,phi0,tf")
-    try:
-        vals = np.array([[float(r["z0"]), float(r["phi0"]), float(r["tf"])] for r in rows])
-    except (TypeError, ValueError):
-        raise ValueError(f"cases file {path!r} has a non-numeric z0/phi0/tf value") from None
-    return _traj(*vals.T)
+    header = [h.strip() for h in rows[0]] if rows else []
+    missing = [c for c in CASE_COLUMNS if c not in header]
+    if missing or len(rows) < 2:
+        raise ValueError(f"cases file {path!r} needs a header with columns z0,phi0,tf and at "
+                         "least one row" + (f"; missing {missing}" if rows else ""))
+    vals = []
+    for i, row in enumerate(rows[1:], start=1):
+        if len(row) != len(header):
+            raise ValueError(f"{path}: row {i} has {len(row)} cells, the header {len(header)}")
+        v = {}
+        for c in CASE_COLUMNS:
+            cell = row[header.index(c)]
+            try:
+                v[c] = float(cell)
+            except ValueError:
+                raise ValueError(f"{path}: row {i}: {c} = {cell!r} is not a number") from None
+            if not np.isfinite(v[c]):
+                raise ValueError(f"{path}: row {i}: {c} = {cell!r} is not finite")
+        if not (v["z0"] < 0 and v["tf"] > 0):
+            raise ValueError(f"{path}: row {i}: needs z0 < 0 (above the ground) and tf > 0, "
+                             f"got z0 {v['z0']} m, tf {v['tf']} s")
+        if not feasible(v["z0"], v["tf"], amax):
+            raise ValueError(f"{path}: row {i}: infeasible: 6|z0|/tf^2 = "
+                             f"{6 * abs(v['z0']) / v['tf'] ** 2:.4g} m/s^2 > amax = {amax}")
+        vals.append([v[c] for c in CASE_COLUMNS])
+    return _traj(*np.array(vals).T)
 
 
 def divert_batch(key, n: int, ranges) -> "je.DivertLanding":

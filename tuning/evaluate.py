@@ -15,6 +15,7 @@ fewer, shorter cases padded at the end with NaN.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 
@@ -24,8 +25,8 @@ import numpy as np
 import jaxemu as je
 from jaxemu.engine.scenario import scenario_type
 from jaxemu.scenarios.divert import read_scenarios
-from jaxemu.io.gainsfile import GainsFileError, read_gains_file
-from jaxemu.core.jsonio import write_json_atomic
+from jaxemu.io.gainsfile import read_gains_file
+from jaxemu.core.jsonio import check_output_paths, write_all
 from jaxemu.core.options import OPTIONS
 
 from .batches import default_ranges, read_cases
@@ -115,10 +116,12 @@ def _num(x):
 
 
 def summarise(res: dict) -> dict:
-    """Worst case and RMS over all cases (RMS of the per-case RMS, i.e. over all samples of
-    equally long cases), plus the count of diverged runs (and of landed ones for diverts)."""
+    """Worst case and RMS over the cases that did not diverge (over all when every one did;
+    `maxima_over` says how many), RMS of the per-case RMS (over all samples of equally long
+    cases), plus the count of diverged runs (and of landed ones for diverts)."""
     ok = ~res["diverged"]
-    s = {"n": int(len(res["max_ez"])), "diverged": int((~ok).sum())}
+    s = {"n": int(len(res["max_ez"])), "diverged": int((~ok).sum()),
+         "maxima_over": int(ok.sum()) if ok.any() else int(len(ok))}
     for k in CASE_KEYS:
         v = res[k][ok] if ok.any() else res[k]
         s[k] = float(np.max(v)) if k.startswith("max") else float(np.sqrt(np.mean(v**2)))
@@ -153,22 +156,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.float64:
         jax.config.update("jax_enable_x64", True)
-    from jaxemu.io.paramsfile import ParamsFileError, load_params_file
     try:
-        gf = read_gains_file(args.file)
-        params = load_params_file(args.params)["params"] if args.params else je.paper_params()
-        if args.scenarios:
-            cases = read_scenarios(args.scenarios, g_s=float(params.g_s))
-        elif args.cases:
-            cases = read_cases(args.cases)
-        else:
-            cases = _default_cases(gf)
-        options = dict(gf["options"])
-        need = scenario_type(cases).required_reference
-        if need is not None and options.get("reference", OPTIONS["reference"]) != need:
-            raise ValueError(f"{args.file} was not made for {kind_of(cases).name} scenarios: "
-                             f"they need reference={need!r} (its options: {options})")
-    except (GainsFileError, ParamsFileError, ValueError) as e:
+        gf, params, cases, options = _inputs(args)
+    except ValueError as e:                     # GainsFileError, ParamsFileError too
         print(f"error: {e}", file=sys.stderr)
         return 2
     res = evaluate_cases(gf["gains"], cases, mode=gf["mode"], options=options, params=params)
@@ -176,31 +166,60 @@ def main(argv=None) -> int:
     print(f"{args.file}: mode {gf['mode']}, options {options or '{}'}, {summ['n']} cases")
     print("  max|e_z| {max_ez:.4g} m   rms e_z {rms_ez:.4g} m   max|e_phi| {max_ephi:.4g} rad"
           "   rms e_phi {rms_ephi:.4g} rad   max|e_y| {max_ey:.4g} m   diverged {diverged}"
-          .format(**summ))
+          .format(**summ) + _excluded(summ))
     if "landed" in summ:
         print("  landed {landed} of {n}   max |y_s(tf) - y1| {max_landing_miss_y:.3g} m   max "
-              "touchdown speed {max_touchdown_speed:.3g} m/s".format(**summ))
-    if args.json_out:
-        cols = [k for k in ("z0", "phi0", "tf", "y1", "t_div") if k in res]
-        keys = CASE_KEYS + (LANDING_KEYS if "landed" in res else ())
-        cases_out = [{**{k: float(res[k][i]) for k in cols},
-                      **{k: (bool(res[k][i]) if k == "landed" else _num(res[k][i]))
-                         for k in keys},
-                      "diverged": bool(res["diverged"][i])} for i in range(summ["n"])]
-        write_json_atomic(args.json_out, {"cases": cases_out, "summary": summ})
+              "touchdown speed {max_touchdown_speed:.3g} m/s".format(**summ) + _excluded(summ))
+    writes = []
     if args.save_rollouts:
-        import os
-        import tempfile
         arrays = rollout_arrays(gf["gains"], cases, mode=gf["mode"], options=options,
                                 params=params)
-        d = os.path.dirname(os.path.abspath(args.save_rollouts))
-        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=d)
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, args.save_rollouts)
-        print("wrote", args.save_rollouts)
+        writes.append((args.save_rollouts, lambda f: np.savez(f, **arrays), True))
+    if args.json_out:
+        payload = {"cases": _case_rows(res, summ["n"]), "summary": summ}
+        writes.append((args.json_out,
+                       lambda f: json.dump(payload, f, indent=1, allow_nan=False), False))
+    write_all(writes)                           # all outputs or none
+    for path, _, _ in writes:
+        print("wrote", path)
     return 0
 
+
+def _excluded(summ) -> str:
+    """The words that say a summary's maxima leave the diverged runs out."""
+    d = summ["diverged"]
+    if d == 0 or d == summ["n"]:
+        return "" if d == 0 else " (every run diverged: maxima over all)"
+    return f" (maxima over the {summ['n'] - d} runs that did not diverge)"
+
+
+def _case_rows(res, n) -> list:
+    cols = [k for k in ("z0", "phi0", "tf", "y1", "t_div") if k in res]
+    keys = CASE_KEYS + (LANDING_KEYS if "landed" in res else ())
+    return [{**{k: float(res[k][i]) for k in cols},
+             **{k: (bool(res[k][i]) if k == "landed" else _num(res[k][i])) for k in keys},
+             "diverged": bool(res["diverged"][i])} for i in range(n)]
+
+
+def _inputs(args):
+    """(gains file, params, cases, options), every input and output path checked before any
+    work (ValueError naming the option, the file and the row)."""
+    from jaxemu.io.paramsfile import load_params_file
+    check_output_paths(json=args.json_out, save_rollouts=args.save_rollouts)
+    gf = read_gains_file(args.file)
+    params = load_params_file(args.params)["params"] if args.params else je.paper_params()
+    if args.scenarios:
+        cases = read_scenarios(args.scenarios, g_s=float(params.g_s))
+    elif args.cases:
+        cases = read_cases(args.cases)
+    else:
+        cases = _default_cases(gf)
+    options = dict(gf["options"])
+    need = scenario_type(cases).required_reference
+    if need is not None and options.get("reference", OPTIONS["reference"]) != need:
+        raise ValueError(f"{args.file} was not made for {kind_of(cases).name} scenarios: "
+                         f"they need reference={need!r} (its options: {options})")
+    return gf, params, cases, options
 
 if __name__ == "__main__":
     sys.exit(main())

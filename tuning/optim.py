@@ -61,11 +61,15 @@ def gain_scales(mode: str, start) -> np.ndarray:
 
 
 def hessian_diagonal(loss_of_gains, v0):
-    """(L(v0), diag of the Hessian) of a scalar function of a gains vector, by Hessian-
-    vector products (forward over reverse) under one vmap. Traceable (jit it outside)."""
-    grad = jax.grad(loss_of_gains)
-    hvp = lambda e: jnp.vdot(e, jax.jvp(grad, (v0,), (e,))[1])
-    return loss_of_gains(v0), jax.vmap(hvp)(jnp.eye(v0.shape[0], dtype=v0.dtype))
+    """(L(v0), diag of the Hessian) of a scalar function of a gains vector: H_ii =
+    d^2/dt^2 L(v0 + t e_i) at t = 0, forward over forward (two nested jvps, one vmap over
+    the unit vectors). Forward mode needs no reverse pass through the rollout, so it
+    compiles about half the program of a forward-over-reverse Hessian-vector product; the
+    values agree to rounding. Traceable (jit it outside)."""
+    def second(e):
+        d1 = lambda v: jax.jvp(loss_of_gains, (v,), (e,))[1]
+        return jax.jvp(d1, (v0,), (e,))[1]
+    return loss_of_gains(v0), jax.vmap(second)(jnp.eye(v0.shape[0], dtype=v0.dtype))
 
 
 def curvature_scales(loss_of_gains, start, mode: str, diag_fn=None) -> np.ndarray:

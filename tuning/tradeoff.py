@@ -19,7 +19,7 @@ import numpy as np
 
 import jaxemu as je
 from jaxemu.io.gainsfile import GainsFileError, load_gains_file
-from jaxemu.core.jsonio import write_json_atomic
+from jaxemu.core.jsonio import check_output_paths, png_path, write_json_atomic
 
 from .batches import heldout_diverts
 
@@ -59,6 +59,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", dest="json_out", help="write the sweep here")
     a = ap.parse_args(argv)
     try:
+        check_output_paths(json=a.json_out, plot=a.plot and png_path(a.plot))
         gf = load_gains_file(a.gains)
         opts = dict(gf["options"])
         if gf["mode"] != "feedback" or opts.get("track") != "position":

@@ -18,7 +18,7 @@ import jax
 
 import jaxemu as je
 from jaxemu.io.gainsfile import GainsFileError, read_gains_file
-from jaxemu.core.jsonio import write_json_atomic
+from jaxemu.core.jsonio import check_output_paths, write_json_atomic
 
 from .batches import default_ranges
 from .config import PROTOCOLS, TuneConfig
@@ -192,6 +192,7 @@ def main(argv=None) -> int:
     if a.float64:
         jax.config.update("jax_enable_x64", True)
     try:
+        check_output_paths(out=a.out)         # the report's PNGs go beside it
         if a.resume:
             prev = read_gains_file(a.out)
             if "config" not in prev:

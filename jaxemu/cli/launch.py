@@ -61,6 +61,9 @@ def main(argv=None) -> int:
     if a.processes < 1:
         print(f"error: --processes must be >= 1, got {a.processes}", file=sys.stderr)
         return 2
+    if a.port is not None and not 1 <= a.port <= 65535:
+        print(f"error: --port must be a TCP port in 1..65535, got {a.port}", file=sys.stderr)
+        return 2
     if not rest or rest[0] not in COMMANDS:
         print(f"error: the command after -- must be one of {sorted(COMMANDS)}", file=sys.stderr)
         return 2

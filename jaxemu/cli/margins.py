@@ -97,7 +97,10 @@ def main(argv=None) -> int:
     from ..io.gainsfile import GainsFileError, load_gains_file
     from ..core.params import paper_params
     from ..io.paramsfile import ParamsFileError, load_params_file
+    from ..core.jsonio import check_output_paths, png_path
     try:
+        check_output_paths(json=a.json_out, plot=a.plot and png_path(a.plot),
+                           plot_time=a.plot_time and png_path(a.plot_time))
         gf = load_gains_file(a.gains)
         if gf["mode"] != "feedback":
             raise ValueError(

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from ..emulation.emulator import Gains
 from ..emulation.laws import MODES, default_gains
 from ..io.gainsfile import GainsFileError, load_gains_file
-from ..core.jsonio import write_json_atomic
+from ..core.jsonio import check_output_paths, png_path, write_json_atomic
 from ..core.params import mars_params, paper_params
 from ..scenarios.landing import ScenarioDist, mars_dist
 from ..montecarlo.runner import DIVERT_METRICS, METRICS, monte_carlo, worst
@@ -117,7 +117,10 @@ class _Bar:
 
 
 def _inputs(a) -> dict:
-    """The run's inputs from the command line, checked (ValueError/GainsFileError)."""
+    """The run's inputs from the command line, checked (ValueError/GainsFileError), the
+    output paths before any work."""
+    check_output_paths(json=a.json_out, plot=a.plot and png_path(a.plot),
+                       campaign=a.campaign, folders=("campaign",))
     if a.n <= 0:
         raise ValueError(f"--n must be a positive integer, got {a.n}")
     if a.chunk is not None and a.chunk <= 0:
@@ -156,7 +159,7 @@ def _inputs(a) -> dict:
     divert = None
     if a.scenario == "divert":
         from ..scenarios.divert import DivertRanges
-        divert = DivertRanges()
+        divert = DivertRanges().check(float(params.g_s))    # the envelope on this plant
         if opts.get("reference") != "spacecraft":
             raise ValueError("--scenario divert needs a gains file tuned with reference "
                              "'spacecraft' (a divert has no desired trajectory)")
@@ -229,8 +232,11 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
               f"{info['steps']} steps each, {info['devices']} device(s): "
               f"{info['seconds']:.2f} s (+{info['compile_seconds']:.1f} s compile), "
               f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")
+    c = s["count"]
+    over = (f"   (over the {c['n'] - c['diverged']} of {c['n']} runs that did not diverge)"
+            if 0 < c["diverged"] < c["n"] else "")
     print(f"{'metric':>20} {'mean':>10} {'std':>10} {'p50':>10} {'p90':>10} {'p99':>10} "
-          f"{'max':>10}")
+          f"{'max':>10}" + over)
     for k in METRICS + DIVERT_METRICS:
         if s.get(k) is None:
             continue
@@ -250,6 +256,6 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
         print("wrote", a.json_out)
     if a.plot:
         from ..io.plots import plot_monte_carlo
-        plot_monte_carlo(res.metrics, res.inputs, a.plot,
-                         f"{a.n} landings, {a.preset} preset, mode {mode}: emulation error")
-        print("wrote", a.plot)
+        print("wrote", plot_monte_carlo(res.metrics, res.inputs, a.plot,
+                                        f"{a.n} landings, {a.preset} preset, mode {mode}: "
+                                        "emulation error"))

@@ -60,13 +60,15 @@ def main(argv=None) -> int:
         import jax
         jax.config.update("jax_enable_x64", True)
     params = None
-    if args.params:
-        from jaxemu.io.paramsfile import ParamsFileError, load_params_file
-        try:
+    from jaxemu.core.jsonio import check_output_paths
+    from jaxemu.io.paramsfile import load_params_file
+    try:
+        check_output_paths(out=args.out, folders=("out",))
+        if args.params:
             params = load_params_file(args.params)["params"]
-        except ParamsFileError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+    except ValueError as e:                             # ParamsFileError too
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     rows = reproduce(args.out, args.inversion, params)
     print(format_table(rows))
     print(f"\nfigures: {os.path.abspath(args.out)}/trial{{1,2}}_{{paper,literal,feedback}}.png")

@@ -7,7 +7,67 @@ import math
 import os
 import tempfile
 
-__all__ = ["write_atomic", "write_json_atomic", "json_number", "from_json_number"]
+__all__ = ["write_atomic", "write_json_atomic", "json_number", "from_json_number",
+           "check_output_paths", "png_path", "write_all"]
+
+
+def check_output_paths(*, folders: tuple = (), **paths) -> None:
+    """Check, before any work, that each output can be written: `paths` maps an option's
+    name (json="out/a.json"; None: not asked for) to a path, and the names in `folders` are
+    folders (e.g. a campaign) rather than files. A file path that is a folder, a folder path
+    that is a file, a nearest existing parent that is not a folder (a regular file in the
+    way) or not writable, and two options naming one path are a ValueError naming the option
+    and the path. Nothing is created."""
+    seen = {}
+    for name, path in paths.items():
+        if path is None:
+            continue
+        flag = "--" + name.replace("_", "-")
+        full = os.path.abspath(str(path))
+        if full in seen:
+            raise ValueError(f"{flag} {path}: the same path as {seen[full]}")
+        seen[full] = flag
+        if name in folders:
+            if os.path.exists(full) and not os.path.isdir(full):
+                raise ValueError(f"{flag} {path}: is a file, not a folder")
+        elif os.path.isdir(full):
+            raise ValueError(f"{flag} {path}: is a folder, not a file")
+        parent = os.path.dirname(full)
+        while not os.path.exists(parent):
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent):
+            raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
+        if not os.access(parent, os.W_OK):
+            raise ValueError(f"{flag} {path}: folder {parent} is not writable")
+
+
+def png_path(path: str) -> str:
+    """The file a figure is written to: `path`, with ".png" added when it has no extension
+    (matplotlib's own rule, made visible so that the message names the real file)."""
+    return path if os.path.splitext(path)[1] else path + ".png"
+
+
+def write_all(items) -> None:
+    """Write several files all or none: `items` is a sequence of (path, write, binary); each
+    `write(f)` fills a temporary file beside its path, and only when every one is written are
+    they moved over their paths (os.replace). On any failure no path is touched."""
+    done = []
+    try:
+        for path, write, binary in items:
+            d = os.path.dirname(os.path.abspath(path))
+            os.makedirs(d, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=d)
+            done.append((tmp, path))
+            with os.fdopen(fd, "wb" if binary else "w") as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+        for tmp, path in done:
+            os.replace(tmp, path)
+    finally:
+        for tmp, _ in done:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
 
 
 def write_atomic(path: str, write, *, binary: bool = False, suffix: str = "") -> None:

@@ -5,6 +5,8 @@ import os
 
 import numpy as np
 
+from ..core.jsonio import png_path
+
 __all__ = ["plot_rollout", "pyplot", "save_figure"]
 
 
@@ -74,6 +76,7 @@ def save_figure(plt, fig, path: str, title: str) -> str:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    path = png_path(path)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

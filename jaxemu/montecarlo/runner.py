@@ -188,6 +188,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     controller = as_controller(controller)
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist() if dist is None else dist).check()
+    if divert is not None:              # the envelope and feasibility with this plant's g_s
+        divert.check(float(params.g_s))
     _check_drift(drift)
     steps = int(round((dist.tf[1] if divert is None else divert.tf[1]) / dt))
     devices = jax.local_devices()

@@ -72,8 +72,16 @@ class Ranges:
                 raise ValueError(f"{name} range must be finite with lo <= hi, got {(lo, hi)}")
         if self.tf[0] <= 0:
             raise ValueError(f"tf range must be > 0 s, got {self.tf}")
+        if self.z0[1] >= 0:
+            raise ValueError(f"z0 range must be < 0 m (z0 is positive down: above the ground "
+                             f"is negative), got {self.z0}")
         if not (math.isfinite(self.amax) and self.amax > 0):
             raise ValueError(f"amax must be > 0 m/s^2, got {self.amax}")
+        if not feasible(self.z0[1], self.tf[1], self.amax):
+            raise ValueError(f"no feasible landing in the ranges: even z0 = {self.z0[1]} m in "
+                             f"tf = {self.tf[1]} s needs 6|z0|/tf^2 = "
+                             f"{6 * abs(self.z0[1]) / self.tf[1] ** 2:.4g} m/s^2 > amax = "
+                             f"{self.amax}")
         return self
 
     @property
