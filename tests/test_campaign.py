@@ -1,5 +1,6 @@
 """Monte-Carlo campaigns: chunk files, resumption after SIGKILL, damaged chunks, refused
 directories, and 1, 2 and 4 processes joined by jax.distributed giving identical results."""
+import contextlib
 import json
 import os
 import signal
@@ -146,3 +147,166 @@ def test_several_processes_need_a_campaign(tmp_path):
     r = _mc(["--n", "8", "--coordinator", "127.0.0.1:1", "--num-processes", "2",
              "--process-id", "0"])
     assert r.returncode == 2 and "--campaign" in r.stderr
+
+
+# ------------------------------------------------ end to end: adapt, divert, drift, launcher
+
+def _gains_file(path, options, gains=None):
+    import jaxemu as je
+    from jaxemu.io.gainsfile import write_gains_file
+    write_gains_file(str(path), "feedback", gains or je.default_gains("feedback"), options)
+    return str(path)
+
+
+SPACECRAFT = {"reference": "spacecraft", "inversion": "coupled"}
+
+
+def test_monte_carlo_with_an_adaptive_gains_file_records_and_flies_its_adaptation(tmp_path):
+    from jaxemu.cli.montecarlo import main
+    opts = {**SPACECRAFT, "adapt": "parameters", "adapt_gains": {"tau_forget": 3.0}}
+    g = _gains_file(tmp_path / "g.json", opts)
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert main(["--n", "6", "--seed", "1", "--gains", g, "--json", str(a)]) == 0
+    assert main(["--n", "6", "--seed", "1", "--gains", g, "--adapt", "none",
+                 "--json", str(b)]) == 0
+    ra, rb = json.load(open(a)), json.load(open(b))
+    assert ra["options"] == opts                                 # the file's, recorded
+    assert rb["options"] == {**opts, "adapt": "none"}            # overridden, numbers kept
+    # the same scenarios and plants, estimated online in the first run only: with the
+    # estimates the heave error halves (rms e_z 0.018 m against 0.037 m on these 6)
+    assert ra["summary"]["count"]["n"] == rb["summary"]["count"]["n"] == 6
+    assert ra["summary"]["rms_ez"]["mean"] < 0.75 * rb["summary"]["rms_ez"]["mean"]
+
+
+def test_a_campaign_records_divert_adapt_and_drift_and_refuses_another_gains_file(tmp_path,
+                                                                                  capsys):
+    from jaxemu.cli.montecarlo import main
+    g = _gains_file(tmp_path / "g.json", SPACECRAFT)
+    d = str(tmp_path / "camp")
+    args = ["--n", "8", "--seed", "3", "--chunk", "4", "--scenario", "divert", "--drift",
+            "--drift-sag", "0.1", "--adapt", "disturbance"]
+    assert main(args + ["--gains", g, "--campaign", d, "--json", str(tmp_path / "c.json")]) == 0
+    man = json.load(open(os.path.join(d, C.MANIFEST)))
+    cfg = man["config"]
+    assert cfg["scenario"] == "divert" and cfg["drift"] == {"c_atm": 0.05, "sag": 0.1}
+    assert cfg["options"] == {**SPACECRAFT, "adapt": "disturbance"}
+    assert man["chunks"] == 2
+    # the same as one plain Monte-Carlo run with these options
+    assert main(args + ["--gains", g, "--json", str(tmp_path / "p.json")]) == 0
+    camp, plain = json.load(open(tmp_path / "c.json")), json.load(open(tmp_path / "p.json"))
+    assert camp["summary"] == plain["summary"] and camp["worst"] == plain["worst"]
+    assert "landing_miss_y" in camp["summary"]
+    assert camp["options"] == cfg["options"] and camp["drift"] == cfg["drift"]
+    assert camp["scenario"] == "divert"
+    # rerun: nothing computed
+    capsys.readouterr()
+    assert main(args + ["--gains", g, "--campaign", d]) == 0
+    err = capsys.readouterr().err
+    assert "chunk 0: present, skipped" in err and "chunk 1: present, skipped" in err
+    # another gains file (other gains, or the same gains with other options): refused
+    chunks = {k: open(C.chunk_path(d, k), "rb").read() for k in range(2)}
+    import jaxemu as je
+    other = je.default_gains("feedback")._replace(k_coll=0.12)
+    for name, path, field in [
+            ("gains", _gains_file(tmp_path / "g2.json", SPACECRAFT, other), "gains"),
+            ("options", _gains_file(tmp_path / "g3.json", {**SPACECRAFT, "saturate": False}),
+             "options")]:
+        out = tmp_path / f"x_{name}.json"
+        assert main(args + ["--gains", path, "--campaign", d, "--json", str(out)]) == 2, name
+        err = capsys.readouterr().err
+        assert "other arguments" in err and f"differ: {field})" in err, err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert not out.exists()
+    assert json.load(open(os.path.join(d, C.MANIFEST))) == man
+    assert {k: open(C.chunk_path(d, k), "rb").read() for k in range(2)} == chunks
+    assert sorted(os.listdir(d)) == [C.MANIFEST, "chunk-000000.npz", "chunk-000001.npz"]
+
+
+KILL_ARGS = ["--n", "768", "--seed", "7", "--chunk", "12"]     # 64 chunks, 32 a process
+STOP_S = 20.0          # how long the launcher may take to stop the others after one dies
+
+
+def _workers(launcher: int) -> dict:
+    """{process id: pid} of the launcher's children, by their $JAXEMU_PROCESS_ID (/proc)."""
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                if int(f.read().rsplit(")", 1)[1].split()[1]) != launcher:
+                    continue
+            with open(f"/proc/{d}/environ", "rb") as f:
+                env = dict(e.split(b"=", 1) for e in f.read().split(b"\0") if b"=" in e)
+        except (OSError, ValueError, IndexError):
+            continue
+        if b"JAXEMU_PROCESS_ID" in env:
+            out[int(env[b"JAXEMU_PROCESS_ID"])] = int(d)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_the_launcher_stops_the_others_when_one_dies_and_a_rerun_completes_identically(
+        tmp_path):
+    """A 2-process launcher campaign whose process 1 is SIGKILLed once its first chunk file is
+    written (process 0 then waits for process 1's other 31): the launcher stops process 0
+    and exits non-zero within STOP_S, writing no summary; rerunning the same command computes
+    only the missing chunks and ends with the summary of an uninterrupted run."""
+    if not os.path.isdir("/proc/self"):
+        pytest.skip("finds the launcher's processes in /proc")
+    d = str(tmp_path / "camp")
+    p = subprocess.Popen([sys.executable, "-m", "jaxemu.launch", "--processes", "2", "--",
+                          "montecarlo", *KILL_ARGS, "--campaign", d, "--json",
+                          str(tmp_path / "killed.json")], cwd=ROOT, env=ENV,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    w = {}
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and len(w) < 2 and p.poll() is None:
+            w = _workers(p.pid)
+            time.sleep(0.01)
+        assert len(w) == 2, w
+        while time.time() < deadline and not os.path.exists(C.chunk_path(d, 1)):
+            time.sleep(0.002)
+        assert p.poll() is None and _alive(w[0]) and _alive(w[1])
+        os.kill(w[1], signal.SIGKILL)
+        t_kill = time.time()
+        try:
+            rc = p.wait(timeout=STOP_S)
+        except subprocess.TimeoutExpired:
+            rc = None
+        seconds = time.time() - t_kill
+        survivor = _alive(w[0])
+    finally:                                # leave nothing running, whatever happened
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        for pid in w.values():
+            if _alive(pid):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+    assert not (tmp_path / "killed.json").exists()      # no summary of a partial campaign
+    done = [i for i in range(64) if C.read_chunk(C.chunk_path(d, i), 12 * i, 12) is not None]
+    assert 1 in done                                # written before the kill
+    assert len(done) < 64          # process 1 died mid-way (31 chunks to go: ~1 s of work)
+    # the rerun computes the missing chunks only, and gives the uninterrupted run's summary
+    r = _launch(2, KILL_ARGS + ["--campaign", d, "--json", str(tmp_path / "rerun.json")])
+    assert r.returncode == 0, r.stderr[-3000:]
+    for i in range(64):
+        said = "present, skipped" if i in done else "computed"
+        assert f"chunk {i}: {said}" in r.stderr, (i, r.stderr[-3000:])
+    plain = _mc(KILL_ARGS + ["--json", str(tmp_path / "plain.json")])
+    assert plain.returncode == 0, plain.stderr[-2000:]
+    assert _summary(tmp_path / "rerun.json") == _summary(tmp_path / "plain.json")
+    # the launcher stops the survivor promptly (SIGKILL after its grace) and exits non-zero
+    if rc is None:
+        raise AssertionError(f"the launcher still ran {seconds:.0f} s after process 1 died "
+                       f"(process 0 alive: {survivor})")
+    assert rc != 0 and not survivor                  # process 0 stopped, not left behind

@@ -317,3 +317,138 @@ def test_tradeoff_cli_refuses_a_file_not_tuned_for_position(tmp_path, capsys):
     assert tradeoff_main([str(path)]) == 2
     assert "--track position" in capsys.readouterr().err
     assert tradeoff_main(["/nonexistent.json"]) == 2
+
+
+# ------------------------------------------------------------ end to end through the CLIs
+
+# tiny feedback runs: two landings of 1 s (6|z0|/tf^2 <= 12), the default roll range
+TINY = ["--mode", "feedback", "--batch", "2", "--z0", "-2", "-1", "--tf", "1", "1",
+        "--no-progress"]
+# the default feedback gains meet these (height |GM| 9.85 dB, PM 39.6 deg, Ms 1.84, DM
+# 0.138 s; roll 21.4 dB, 89.9 deg, 1.15, 0.096 s), but the penalty asks 2 % to spare: its GM
+# term, (9.8 * 1.02 - 9.85 dB)^2, is the one non-zero term at the start gains
+MARGIN_FLAGS = ["--min-gain-margin", "9.8", "--min-phase-margin", "30", "--max-ms", "2",
+                "--min-delay-margin", "0.05"]
+
+
+def _control_margins(gains, loop):
+    """GM [dB], PM [deg], DM [s], Ms, w_gc of a feedback loop by python-control, on the
+    discrete L(z) that jaxemu.analysis.stability builds (float64)."""
+    import control
+    from jaxemu.analysis import stability as S
+    with jax.enable_x64(True):
+        L = control.tf(*S.loop_transfer_function(gains, loop, je.paper_params()), 0.01)
+    gm, pm, sm, wpc, wgc, _ = control.stability_margins(L, method="frd")
+    return {"gain_margin_db": 20 * np.log10(gm), "phase_margin_deg": pm,
+            "delay_margin_s": np.radians(pm) / wgc, "ms": 1 / sm, "gain_crossover_rad_s": wgc}
+
+
+def test_tune_cli_margin_flags_enter_the_loss_and_are_recorded_and_met(tmp_path):
+    """--min-gain-margin/--min-phase-margin/--max-ms/--min-delay-margin: the penalty
+    (weight 3) is in the loss by the amount python-control's height gain margin says; the
+    report (here by --resume of the finished run) records the requirements and both gain
+    sets' margins in the gains file, and those are python-control's and meet them."""
+    pytest.importorskip("control")
+    base = TINY + ["--steps", "1", "--lr", "1e-6", "--margin-weight", "3", "--no-report"]
+    plain, withm = str(tmp_path / "plain.json"), str(tmp_path / "margins.json")
+    assert main(base + ["--out", plain]) == 0
+    assert main(base + MARGIN_FLAGS + ["--out", withm]) == 0
+    a, b = json.load(open(withm)), json.load(open(plain))
+    assert a["config"]["margins"] == {"min_gain_margin_db": 9.8, "min_phase_margin_deg": 30.0,
+                                      "max_ms": 2.0, "min_delay_margin_s": 0.05}
+    assert b["config"]["margins"] is None
+    # one step of lr 1e-6 barely moves the gains: the two losses differ by the penalty
+    start = je.default_gains("feedback")
+    gm = _control_margins(start, "height")["gain_margin_db"]
+    penalty = 3 * (9.8 * 1.02 - gm) ** 2                       # 1 dB scale, weight 3
+    diff = a["loss_history"][0] - b["loss_history"][0]
+    assert diff == pytest.approx(penalty, rel=0.02), (diff, penalty)    # measured -0.5 %
+    # the report: the gains file records both gain sets' margins and the requirements
+    assert main(["--resume", "--out", withm, "--no-progress"]) == 0
+    a = json.load(open(withm))
+    tuned = je.Gains(*(a["gains"][k] for k in je.Gains._fields))
+    rec = a["margins"]
+    assert rec["tuned"]["requirements"] == a["config"]["margins"]
+    assert rec["tuned"]["met"] is True and rec["start"]["met"] is True
+    for name, g in (("start", start), ("tuned", tuned)):
+        for loop in ("height", "roll"):
+            m, ref = rec[name]["hover"][loop], _control_margins(g, loop)
+            for k, v in ref.items():                             # measured <= 3e-6
+                assert m[k] == pytest.approx(v, rel=3e-5), (name, loop, k)
+            assert abs(ref["gain_margin_db"]) >= 9.8 and ref["phase_margin_deg"] >= 30
+            assert ref["ms"] <= 2 and ref["delay_margin_s"] >= 0.05
+
+
+def test_tune_cli_adapt_records_the_option_and_its_tuned_numbers_and_evaluate_flies_them(
+        tmp_path, capsys):
+    from jaxemu.emulation.adaptation import DEFAULT_ADAPT, TUNABLE
+    out = str(tmp_path / "adapt.json")
+    assert main(TINY + ["--steps", "2", "--adapt", "disturbance", "--reference", "spacecraft",
+                        "--out", out, "--no-report"]) == 0
+    gf = gainsfile.load_gains_file(out)
+    opts = gf["options"]
+    assert opts["adapt"] == "disturbance" and gf["config"]["options"]["adapt"] == "disturbance"
+    ag = opts["adapt_gains"]
+    assert set(ag) == set(DEFAULT_ADAPT._fields)                # every number recorded
+    for f in DEFAULT_ADAPT._fields:
+        if f in TUNABLE["disturbance"]:                          # tuned: moved off the start
+            assert ag[f] != pytest.approx(getattr(DEFAULT_ADAPT, f), rel=1e-3), f
+        else:
+            assert ag[f] == getattr(DEFAULT_ADAPT, f), f
+    # evaluate flies the file's system: its tuned adaptation numbers, not the defaults
+    csv = tmp_path / "cases.csv"
+    csv.write_text("z0,phi0,tf\n-2,0.3,1\n-1.5,-0.5,1\n")
+    res = tmp_path / "res.json"
+    capsys.readouterr()
+    assert evaluate.main([out, "--cases", str(csv), "--json", str(res)]) == 0
+    assert "'adapt': 'disturbance'" in capsys.readouterr().out
+    cases = json.load(open(res))["cases"]
+    assert len(cases) == 2
+    p = je.paper_params()
+    kw = dict(mode="feedback", inversion="coupled", reference="spacecraft")
+    rel = lambda a, b: abs(a / float(b) - 1)
+    for c in cases:
+        traj = je.landing_trajectory(c["z0"], c["phi0"], c["tf"])
+        tuned = je.tracking_errors(je.simulate(traj, gf["gains"], p, adapt="disturbance",
+                                               adapt_gains=ag, **kw))
+        start = je.tracking_errors(je.simulate(traj, gf["gains"], p, adapt="disturbance",
+                                               **kw))
+        none = je.tracking_errors(je.simulate(traj, gf["gains"], p, **kw))
+        for k in ("max_ez", "rms_ez", "max_ephi", "rms_ephi"):
+            assert rel(c[k], getattr(tuned, k)) < 1e-5, k        # measured <= 4e-6
+        # the observers act (3e-3 off the PID alone) and the tuned bandwidths matter (7e-4
+        # off the default ones) at nominal plants: well above the 1e-5 of agreement
+        assert rel(c["max_ephi"], none.max_ephi) > 1e-3
+        assert rel(c["max_ephi"], start.max_ephi) > 2e-4
+        assert c["diverged"] is False
+
+
+def test_tradeoff_cli_on_a_file_tuned_for_position_on_diverts(tmp_path, capsys):
+    from tuning.tradeoff import main as tradeoff_main
+    g = str(tmp_path / "d.json")
+    # the arguments of test_divert.py's tune run: the shared compile cache serves both
+    assert main(["--mode", "feedback", "--reference", "spacecraft", "--track", "position",
+                 "--scenario", "divert", "--steps", "2", "--batch", "2", "--z0", "-20", "-10",
+                 "--tf", "6", "6", "--out", g, "--no-progress", "--no-report"]) == 0
+    js, png = tmp_path / "t.json", tmp_path / "t.png"
+    capsys.readouterr()
+    assert tradeoff_main([g, "--weights", "0", "1", "--json", str(js), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    n = len(batches.heldout_diverts(je.DivertRanges(z0=(-20.0, -10.0), tf=(6.0, 6.0))).tf)
+    assert f"{n} held-out divert landings" in out and f"wrote {js}" in out
+    assert f"wrote {png}" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    t = json.load(open(js))
+    assert t["gains_file"] == g and t["weights"] == [0.0, 1.0] and t["diverged"] == [0, 0]
+    assert {len(t[k]) for k in ("max_ey", "max_ephi", "max_ez")} == {2}
+    # weight 1 is the file's own system: evaluate on the same held-out diverts agrees
+    ev = tmp_path / "e.json"
+    assert evaluate.main([g, "--json", str(ev)]) == 0
+    s = json.load(open(ev))["summary"]
+    assert s["n"] == n and s["diverged"] == 0
+    for k in ("max_ey", "max_ephi", "max_ez"):
+        assert t[k][1] == pytest.approx(s[k], rel=1e-5), k
+    # 0 = attitude: the lateral error grows, the roll mismatch shrinks (5.4 m vs 0.04 m,
+    # 0.0027 vs 0.13 rad on this file)
+    assert t["max_ey"][0] > 10 * t["max_ey"][1]
+    assert t["max_ephi"][0] < t["max_ephi"][1] / 10

@@ -75,7 +75,7 @@ def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=
     `options` (default cfg.options): with adapt != "none" the loops include the adaptation
     (`jaxemu.analysis.composed`; the heave-gain scale then acts on the PID's gains only)."""
     import math
-    from jaxemu.margins import margins_report, to_json
+    from jaxemu.cli.margins import margins_report, to_json
     from jaxemu.analysis.composed import margins_with_options
     from jaxemu.analysis.requirements import scaled_loop
     params = je.paper_params() if params is None else params

@@ -88,25 +88,54 @@ def main(argv=None) -> int:
         procs.append(p)
         pumps.append(t)
 
+    codes = _supervise(procs)
+    for t in pumps:
+        t.join(timeout=5)
+    first = next((c for c in codes if c != 0), 0)
+    return first if first >= 0 else 128 - first          # a signal N: 128 + N, as a shell
+
+
+#: Seconds the others get after SIGTERM before SIGKILL (jax.distributed's runtime catches
+#: SIGTERM and can wait on a dead peer for minutes).
+GRACE_S = 5.0
+
+
+def _supervise(procs) -> list:
+    """Wait for every process; when one fails (or on SIGTERM / Ctrl-C), SIGTERM the rest and
+    SIGKILL whatever is still running GRACE_S later. The processes' exit codes, the first
+    failure first."""
+    order, deadline = [], [None]
+
     def stop(signum=None, frame=None):
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
+        if deadline[0] is None:
+            deadline[0] = time.monotonic() + GRACE_S
+            for p in procs:
+                if p.poll() is None:
+                    p.terminate()
     old = signal.signal(signal.SIGTERM, stop)
     try:
         while any(p.poll() is None for p in procs):
-            if any(p.poll() not in (None, 0) for p in procs):     # one failed: stop the rest
+            for p in procs:
+                if p.poll() not in (None, 0) and p not in order:
+                    order.append(p)
+            if order:
                 stop()
+            if deadline[0] is not None and time.monotonic() > deadline[0]:
+                for p in procs:
+                    if p.poll() is None:
+                        p.kill()
             time.sleep(0.1)
     except KeyboardInterrupt:
         stop()
+        for p in procs:
+            try:
+                p.wait(timeout=GRACE_S)
+            except subprocess.TimeoutExpired:
+                p.kill()
     finally:
         signal.signal(signal.SIGTERM, old)
     codes = [p.wait() for p in procs]
-    for t in pumps:
-        t.join(timeout=5)
-    bad = [c for c in codes if c != 0]
-    return bad[0] if bad else 0
+    return [p.returncode for p in order] + codes
 
 
 if __name__ == "__main__":

@@ -152,8 +152,16 @@ def _along(gf, params, along):
     from ..control.trajectory import landing_trajectory
     r = simulate(landing_trajectory(*along), gf["gains"], params, mode="feedback",
                  **gf["options"])
-    m = margins_along(gf["gains"], r, params, dt=gf["options"].get("dt", 0.01))
-    lines, js = [f"along the landing {tuple(along)} ({len(m['t'])} points):"], {}
+    dt = gf["options"].get("dt", 0.01)
+    adapt = gf["options"].get("adapt", "none")
+    if adapt == "none":
+        m = margins_along(gf["gains"], r, params, dt=dt)
+        how = ""
+    else:
+        m = _composed_along(gf, params, r, dt)
+        how = (f" (the {adapt!r} adaptation in the loop: the hover loops with the heave gain "
+               "times cos(phi_h))")
+    lines, js = [f"along the landing {tuple(along)} ({len(m['t'])} points):{how}"], {}
     for loop in LOOPS:
         g = m[loop]
         worst = {"gain_margin_db": float(np.min(np.abs(g.gain_margin_db))),
@@ -165,6 +173,31 @@ def _along(gf, params, along):
                      f"{worst['phase_margin_deg']:.2f} deg, DM {worst['delay_margin_s']:.4f} s, "
                      f"Ms {worst['ms']:.3f}, stable throughout: {worst['stable']}")
     return {"json": js, "text": "\n".join(lines), "raw": m}
+
+
+def _composed_along(gf, params, rollout, dt, every: int = 10):
+    """Margins along a landing of an adaptive file's loops: along a rollout the height loop
+    is the hover loop with the heave gain times cos(phi_h) and the roll loop does not change
+    (docs/model.md section 13), so each sample's height margins are the composed hover loop's
+    with the PID's heave gains scaled (`scaled_loop`, as the tuner's report does)."""
+    from types import SimpleNamespace
+    from ..analysis.composed import margins_with_options
+    from ..analysis.requirements import scaled_loop
+    t = np.asarray(rollout.t)
+    idx = np.arange(0, len(t) - 1, every)
+    idx = idx[np.asarray(rollout.valid_input)[idx]]
+    phi = np.asarray(rollout.helicopter.phi)[idx]
+    keys = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "ms")
+
+    def pack(ms):
+        rho = [0.0 if m["stable"] else 2.0 for m in ms]       # only < 1 or not is used
+        return SimpleNamespace(**{k: np.array([float(m[k]) for m in ms]) for k in keys},
+                               spectral_radius=np.array(rho))
+    g, o = gf["gains"], gf["options"]
+    height = [margins_with_options(scaled_loop(g, "height", float(np.cos(p))), "height", params,
+                                   options=o, dt=dt) for p in phi]
+    roll = margins_with_options(g, "roll", params, options=o, dt=dt)
+    return {"t": t[idx], "height": pack(height), "roll": pack([roll] * len(idx))}
 
 
 if __name__ == "__main__":
