@@ -362,8 +362,12 @@ def test_evaluate_refuses_a_bad_row_and_writes_nothing(tmp_path, capsys, content
     assert not out.exists() and not npz.exists()
 
 
-def test_tune_and_monte_carlo_on_diverts(tmp_path):
+def test_tune_monte_carlo_and_tradeoff_on_diverts(tmp_path, capsys):
+    """One tuning run on diverts (its compile is the suite's costliest) serves Monte-Carlo,
+    tuning.tradeoff and evaluate."""
     from jaxemu.cli.montecarlo import main as mc_main
+    from tuning import batches, evaluate
+    from tuning.tradeoff import main as tradeoff_main
     from tuning.tune import main as tune_main
     out = str(tmp_path / "d.json")
     assert tune_main(["--mode", "feedback", "--reference", "spacecraft", "--track", "position",
@@ -385,3 +389,26 @@ def test_tune_and_monte_carlo_on_diverts(tmp_path):
     assert d["summary"]["count"]["n"] == 8 and d["summary"]["count"]["diverged"] == 0
     assert d["summary"]["landing_miss_y"]["max"] <= 0.5
     assert "y1" in d["worst"][0] and "t_div" in d["worst"][0]
+    g = out
+    js, png = tmp_path / "t.json", tmp_path / "t.png"
+    capsys.readouterr()
+    assert tradeoff_main([g, "--weights", "0", "1", "--json", str(js), "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    n = len(batches.heldout_diverts(je.DivertRanges(z0=(-20.0, -10.0), tf=(6.0, 6.0))).tf)
+    assert f"{n} held-out divert landings" in text and f"wrote {js}" in text
+    assert f"wrote {png}" in text
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    t = json.load(open(js))
+    assert t["gains_file"] == g and t["weights"] == [0.0, 1.0] and t["diverged"] == [0, 0]
+    assert {len(t[k]) for k in ("max_ey", "max_ephi", "max_ez")} == {2}
+    # weight 1 is the file's own system: evaluate on the same held-out diverts agrees
+    ev = tmp_path / "e.json"
+    assert evaluate.main([g, "--json", str(ev)]) == 0
+    s = json.load(open(ev))["summary"]
+    assert s["n"] == n and s["diverged"] == 0
+    for k in ("max_ey", "max_ephi", "max_ez"):
+        assert t[k][1] == pytest.approx(s[k], rel=1e-5), k
+    # 0 = attitude: the lateral error grows, the roll mismatch shrinks (5.4 m vs 0.04 m,
+    # 0.0027 vs 0.13 rad on this file)
+    assert t["max_ey"][0] > 10 * t["max_ey"][1]
+    assert t["max_ephi"][0] < t["max_ephi"][1] / 10

@@ -421,34 +421,3 @@ def test_tune_cli_adapt_records_the_option_and_its_tuned_numbers_and_evaluate_fl
         assert rel(c["max_ephi"], none.max_ephi) > 1e-3
         assert rel(c["max_ephi"], start.max_ephi) > 2e-4
         assert c["diverged"] is False
-
-
-def test_tradeoff_cli_on_a_file_tuned_for_position_on_diverts(tmp_path, capsys):
-    from tuning.tradeoff import main as tradeoff_main
-    g = str(tmp_path / "d.json")
-    # the arguments of test_divert.py's tune run: the shared compile cache serves both
-    assert main(["--mode", "feedback", "--reference", "spacecraft", "--track", "position",
-                 "--scenario", "divert", "--steps", "2", "--batch", "2", "--z0", "-20", "-10",
-                 "--tf", "6", "6", "--out", g, "--no-progress", "--no-report"]) == 0
-    js, png = tmp_path / "t.json", tmp_path / "t.png"
-    capsys.readouterr()
-    assert tradeoff_main([g, "--weights", "0", "1", "--json", str(js), "--plot", str(png)]) == 0
-    out = capsys.readouterr().out
-    n = len(batches.heldout_diverts(je.DivertRanges(z0=(-20.0, -10.0), tf=(6.0, 6.0))).tf)
-    assert f"{n} held-out divert landings" in out and f"wrote {js}" in out
-    assert f"wrote {png}" in out
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
-    t = json.load(open(js))
-    assert t["gains_file"] == g and t["weights"] == [0.0, 1.0] and t["diverged"] == [0, 0]
-    assert {len(t[k]) for k in ("max_ey", "max_ephi", "max_ez")} == {2}
-    # weight 1 is the file's own system: evaluate on the same held-out diverts agrees
-    ev = tmp_path / "e.json"
-    assert evaluate.main([g, "--json", str(ev)]) == 0
-    s = json.load(open(ev))["summary"]
-    assert s["n"] == n and s["diverged"] == 0
-    for k in ("max_ey", "max_ephi", "max_ez"):
-        assert t[k][1] == pytest.approx(s[k], rel=1e-5), k
-    # 0 = attitude: the lateral error grows, the roll mismatch shrinks (5.4 m vs 0.04 m,
-    # 0.0027 vs 0.13 rad on this file)
-    assert t["max_ey"][0] > 10 * t["max_ey"][1]
-    assert t["max_ephi"][0] < t["max_ephi"][1] / 10
