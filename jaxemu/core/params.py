@@ -40,6 +40,14 @@ class Params:
       z_w [1/s] heave damping; y_v [1/s] lateral damping;
       k12 [1/s^2 per rad] roll-cyclic effectiveness; k13 [1/s] roll damping;
       coll_min, coll_max, roll_min, roll_max [rad] stick limits.
+    Three-dimensional plants (docs/model.md section 14; the planar model ignores them):
+      iyy_s, izz_s [kg m^2] spacecraft pitch and yaw inertia; k_theta [1/s] pitch gain;
+      k_q [1/s] pitch-rate gain; k_psi [1/s] yaw gain; k_r [1/s] yaw-rate gain;
+      n_max [N m] reaction-control yaw torque limit (may be +inf);
+      k14 [1/s^2 per rad] pitch-cyclic effectiveness; k15 [1/s] pitch damping;
+      k16 [1/s^2 per rad] tail-rotor (yaw) effectiveness; k17 [1/s] yaw damping;
+      k_qz [rad/s^2 per N] main-rotor torque reaction on yaw; x_u [1/s] longitudinal damping;
+      pitch_min, pitch_max, yaw_min, yaw_max [rad] stick limits.
     """
 
     g_s: Any = 9.81
@@ -68,6 +76,24 @@ class Params:
     coll_max: Any = 0.314
     roll_min: Any = -0.14
     roll_max: Any = 0.14
+    # --- docs/model.md section 14 (three-dimensional plants) ---
+    iyy_s: Any = 300.0
+    izz_s: Any = 400.0
+    k_theta: Any = 2.0
+    k_q: Any = 8.0
+    k_psi: Any = 1.0
+    k_r: Any = 4.0
+    n_max: Any = math.inf
+    k14: Any = 64.0
+    k15: Any = 6.0
+    k16: Any = 40.0
+    k17: Any = 4.0
+    k_qz: Any = 0.02
+    x_u: Any = -0.12
+    pitch_min: Any = -0.14
+    pitch_max: Any = 0.14
+    yaw_min: Any = -0.2
+    yaw_max: Any = 0.2
 
     # --- derived constants (docs/model.md section 3 and 5); work on tracers ---
     @property
@@ -98,10 +124,14 @@ class Params:
 FIELDS = tuple(f.name for f in dataclasses.fields(Params))
 
 # Fields that must be strictly positive, and the text used in their error message.
-_POSITIVE = ("g_s", "m_s", "ixx_s", "g_h", "m_h", "k_nl", "c_atm", "act_a0", "act_b0", "k12")
-_NON_NEGATIVE = ("k_z", "k_w", "k_phi", "k_p", "act_a1", "k13")
-_MAY_BE_INFINITE = ("f_min", "f_max")
-_ORDERED = (("f_min", "f_max"), ("coll_min", "coll_max"), ("roll_min", "roll_max"))
+_POSITIVE = ("g_s", "m_s", "ixx_s", "g_h", "m_h", "k_nl", "c_atm", "act_a0", "act_b0", "k12",
+             "iyy_s", "izz_s", "k14", "k16", "n_max")
+_NON_NEGATIVE = ("k_z", "k_w", "k_phi", "k_p", "act_a1", "k13",
+                 "k_theta", "k_q", "k_psi", "k_r", "k15", "k17")
+#: Fields that may be +-inf (the thrust and yaw-torque limits; params files write "inf").
+MAY_BE_INFINITE = ("f_min", "f_max", "n_max")
+_ORDERED = (("f_min", "f_max"), ("coll_min", "coll_max"), ("roll_min", "roll_max"),
+            ("pitch_min", "pitch_max"), ("yaw_min", "yaw_max"))
 
 
 def validate_params(p: Params, name: str = "params") -> Params:
@@ -120,8 +150,8 @@ def validate_params(p: Params, name: str = "params") -> Params:
             a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
             raise TypeError(f"{name}.{f} must be a real number, got {v!r}") from None
-        if np.any(np.isnan(a)) or (f not in _MAY_BE_INFINITE and not np.all(np.isfinite(a))):
-            allowed = "a real number (+-inf allowed)" if f in _MAY_BE_INFINITE else "a finite number"
+        if np.any(np.isnan(a)) or (f not in MAY_BE_INFINITE and not np.all(np.isfinite(a))):
+            allowed = "a real number (+-inf allowed)" if f in MAY_BE_INFINITE else "a finite number"
             raise ValueError(f"{name}.{f} must be {allowed}, got {v!r}")
         if f in _POSITIVE and np.any(a <= 0):
             raise ValueError(f"{name}.{f} must be > 0, got {v!r}")
@@ -154,8 +184,9 @@ def paper_params(**overrides) -> Params:
 
 
 def mars_params(**overrides) -> Params:
-    """Mars preset: `g_s = 3.711`, thrust per thruster in [0, 3000] N (docs/model.md section 8).
+    """Mars preset: `g_s = 3.711`, thrust per thruster in [0, 3000] N (docs/model.md section 8),
+    reaction-control yaw torque within +-200 N m (`n_max`, section 14).
 
     A cubic descent stays feasible only if 6 |z0| / tf^2 <= g_s (no downward thrust).
     """
-    return _build(Params(g_s=3.711, f_min=0.0, f_max=3000.0), overrides)
+    return _build(Params(g_s=3.711, f_min=0.0, f_max=3000.0, n_max=200.0), overrides)

@@ -5,8 +5,10 @@ identification and read by every command that takes `--params FILE`.
      "free": [...], "correlation": [[...]], "fit": {"rms_z", "rms_phi", "rms_y",
      "n_samples"}, "logs": [...]}
 
-Only "params" is required. Files are written atomically; non-finite values are refused,
-except +-inf for the thrust limits f_min, f_max (written as the strings "inf", "-inf").
+Only "params" is required, and within it any constant may be missing: it then takes the
+`Params` default (so files written before section 14's constants existed still read).
+Files are written atomically; non-finite values are refused, except +-inf for the thrust
+limits f_min, f_max and the yaw-torque limit n_max (written as the strings "inf", "-inf").
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import math
 import numpy as np
 
 from ..core.jsonio import json_number, write_json_atomic
-from ..core.params import FIELDS, Params, validate_params
+from ..core.params import FIELDS, MAY_BE_INFINITE, Params, validate_params
 
 __all__ = ["ParamsFileError", "load_params_file", "write_params_file", "params_to_json",
            "params_from_json", "payload_to_json"]
@@ -70,7 +72,7 @@ def load_params_file(path: str) -> dict:
         raise ParamsFileError(f"params file {path!r}: unknown constants {unknown}")
     vals = {}
     for k, v in raw.items():
-        if isinstance(v, str) and v in ("inf", "-inf") and k in ("f_min", "f_max"):
+        if isinstance(v, str) and v in ("inf", "-inf") and k in MAY_BE_INFINITE:
             v = float(v)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ParamsFileError(f"params file {path!r}: {k} must be a number, got {v!r}")

@@ -118,6 +118,8 @@ def transfer_functions(params: Params) -> dict:
     height: Z_h/delta_coll = K4K5 / ((s^2 + K6 s + K7)(s^2 + K8 s + K9)),
             K4K5 = act_b0 z_theta, K6 = act_a1, K7 = act_a0, K8 = -z_w, K9 = 0 (Z_h as altitude)
     roll:   phi_h/delta_roll = K12 / (s (s + K13))
+    pitch:  theta_h/delta_pitch = k14 / (s (s + k15))   (docs/model.md section 14)
+    yaw:    psi_h/delta_yaw = k16 / (s (s + k17))       (section 14, at hover)
     Coefficients highest power first (scipy.signal convention) as JAX arrays, so the
     function works under jit and grad; `np.asarray` them for scipy. `params` must be unbatched
     (vmap the function for a batch).
@@ -129,4 +131,6 @@ def transfer_functions(params: Params) -> dict:
     return {
         "height": (k45[None], jnp.convolve(den_act, den_body)),
         "roll": (jnp.stack([params.k12 * one]), jnp.stack([one, params.k13 * one, 0.0 * one])),
+        "pitch": (jnp.stack([params.k14 * one]), jnp.stack([one, params.k15 * one, 0.0 * one])),
+        "yaw": (jnp.stack([params.k16 * one]), jnp.stack([one, params.k17 * one, 0.0 * one])),
     }
