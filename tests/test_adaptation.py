@@ -12,6 +12,7 @@ import jaxemu as je
 from jaxemu.analysis import composed, stability
 from jaxemu.emulation.adaptation import as_adapt_gains
 from jaxemu.engine.metrics import Status
+from jaxemu.plants.helicopter import HelicopterState
 
 from conftest import lapack_calls
 
@@ -99,13 +100,28 @@ def test_freezing_engages_on_a_hover_without_excitation():
     dict(mode="feedback", reference="spacecraft", inversion="coupled"),
     dict(mode="paper", inversion="linear"),
 ])
-def test_adapt_none_is_todays_rollout_bit_for_bit(options):
+def test_an_estimator_without_authority_flies_the_rollout_of_adapt_none_bit_for_bit(options):
+    """adapt="parameters" with a prior variance p0 = 1e-300 runs the whole estimator (filters,
+    regressor, freezing rule, information, solve, projection) but its prior pins the estimates
+    to exactly 1, so the inversion's model is the model: every signal of the rollout equals
+    adapt="none"'s, bit for bit in "paper"; in "feedback" to the rounding of the model's
+    constants computed from traced estimates (measured at most 1.7e-15 of a signal's
+    largest value). Anything the adaptive path changes besides the model (a correction, the
+    law's state, the sticks' record) shows here."""
     traj = je.landing_trajectory(-120.0, 0.2, 15.0)
     g = G if options["mode"] == "feedback" else je.default_gains("paper")
-    a = je.simulate(traj, g, P, **options)
-    b = je.simulate(traj, g, P, adapt="none", adapt_gains={"omega_h": 3.0}, **options)
-    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    a = je.simulate(traj, g, _truth(), model=P, **options)
+    b = je.simulate(traj, g, _truth(), model=P, adapt="parameters",
+                    adapt_gains={"p0": 1e-300}, **options)
+    for k in ("z_h", "phi_h", "y_h", "z_s", "phi_s", "delta_coll", "delta_roll", "f1", "f2"):
+        x, y = np.asarray(getattr(a, k)), np.asarray(getattr(b, k))
+        tol = 0.0 if options["mode"] == "paper" else 5e-15 * np.abs(x).max()
+        np.testing.assert_allclose(y, x, rtol=0, atol=tol, err_msg=k)
+    assert int(a.status) == int(b.status) == Status.OK
+    # and the estimator does learn with a prior that lets it (the same flight, p0 default):
+    # the model error is seen, the rollout differs
+    c = je.simulate(traj, g, _truth(), model=P, adapt="parameters", **options)
+    assert float(jnp.max(jnp.abs(c.z_h - a.z_h))) > 1e-3
 
 
 def test_the_golden_rollout_of_the_code_before_adaptation_is_reproduced():
@@ -161,14 +177,115 @@ def test_a_slow_observer_leaves_the_margins_of_the_pid_loop():
     assert fast["phase_margin_deg"] < base["phase_margin_deg"] - 5.0
 
 
-def test_parameter_adaptation_at_hover_is_frozen_so_its_loop_is_the_pid_loop():
-    # at a converged still hover the freezing rule holds the estimates: the linearised loop
-    # is the PID's on the (adapted) model, its margins docs/model.md section 13's
-    base = stability.loop_margins(G, "height", P)
-    par = composed.composed_margins(G, "height", P, options=dict(
-        inversion="coupled", reference="spacecraft", adapt="parameters"))
-    for k in ("gain_margin_db", "phase_margin_deg", "ms"):
-        assert par[k] == pytest.approx(base[k], rel=1e-3), k
+def test_a_pd_height_loop_with_an_observer_is_stable():
+    """ki_coll = 0: the PID's integral state drives nothing (its eigenvalue 1 is no pole of
+    the loop); the composed loop with a slow observer is stable, with the PD loop's margins."""
+    g = G._replace(ki_coll=0.0)
+    base = stability.loop_margins(g, "height", P)
+    slow = composed.composed_margins(g, "height", P, options=dict(
+        inversion="coupled", reference="spacecraft", adapt="disturbance",
+        adapt_gains={"omega_h": 0.05}))
+    assert base["stable"] and slow["stable"]
+    assert abs(slow["phase_margin_deg"] - base["phase_margin_deg"]) < 1.0
+    assert max(abs(p) for p in slow["closed_loop_poles"]) < 1
+
+
+def _layer_vector(x_h, st):
+    """The full state of the composed step as a flat vector: the helicopter's 8 states and
+    every real leaf of the stick law's state, with the paths of the latter."""
+    flat = jax.tree_util.tree_flatten_with_path(st)[0]
+    real = [i for i, (_, a) in enumerate(flat) if jnp.issubdtype(jnp.asarray(a).dtype,
+                                                                   jnp.inexact)]
+    paths = list(HelicopterState._fields)
+    for i in real:
+        paths += [jax.tree_util.keystr(flat[i][0])] * int(np.size(flat[i][1]))
+    v = np.concatenate([np.asarray(x_h, float)]
+                       + [np.ravel(np.asarray(flat[i][1], float)) for i in real])
+    return v, real, paths
+
+
+def test_the_composed_loop_with_the_estimator_free_matches_finite_differences_of_the_step():
+    """Linearised about an excited point (3 s into an aggressive rolled landing, the
+    estimator learning: freezing rule open, R != 0, estimates moved off 1), with the estimator
+    free (`composed.ESTIMATOR_FREE`), the project's loop (jacfwd of its composed step, some
+    states held) against central differences, computed here, of the composed step built here
+    from the public components on the FULL state (helicopter and every real leaf of the law's
+    state): the held states neither feed the free ones nor the output (their columns are 0),
+    so holding them is exact; A, B, C agree on the free states; L(z) agrees (measured 1.2e-6
+    relative at 0.3-10 rad/s, with steps 1e-5 relative). With the estimator held as at a
+    converged hover (the default), L(z) differs by up to 100 % at 0.3 rad/s: the check sees
+    a wrong hold."""
+    from jaxemu.control.controller import LoopPoint, TrajectoryController, closed_loop_field
+    from jaxemu.emulation.layer import EmulationLayer, LayerInput
+    from jaxemu.emulation.laws import FeedbackLaw
+    from jaxemu.plants.helicopter import Sticks, helicopter_step
+    from jaxemu.plants.spacecraft import SpacecraftState
+    s, _ = _fly(je.landing_trajectory(-250.0, 0.4, 16.0), _truth(), P, "parameters", 300)
+    st, x_h = s.emulator, s.helicopter
+    assert float(jnp.max(jnp.abs(st.adapt.R))) > 0 and float(jnp.max(jnp.abs(st.adapt.r - 1))) > 1e-3
+    h0, dt = float(x_h.h), 0.01
+    opts = dict(inversion="coupled", reference="spacecraft", adapt="parameters")
+    A, B, C = (np.asarray(m) for m in composed.composed_loop(
+        G, "height", P, options=opts, h0=h0, point=(x_h, st), hold=composed.ESTIMATOR_FREE))
+
+    # the composed step, here: the layer, the helicopter, the loop broken at the collective
+    layer = EmulationLayer(FeedbackLaw(G), P, None, inversion="coupled",
+                           reference="spacecraft", adapt="parameters", saturate=False, dt=dt)
+    hover = je.landing_trajectory(-h0, 0.0, 10.0, zf=-h0)
+    field = closed_loop_field(TrajectoryController(hover), (), P, dt)
+    x_s = SpacecraftState(h0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    f = 0.5 * P.m_s * P.g_s
+    trim = P.act_a0 * P.theta_hover / P.act_b0
+    v0, real, paths = _layer_vector(x_h, st)
+    leaves, tdef = jax.tree_util.tree_flatten(st)
+
+    @jax.jit
+    def step(v, u):
+        xh = HelicopterState(*v[:8])
+        out, o = list(leaves), 8
+        for i in real:
+            n = int(np.size(leaves[i]))
+            out[i] = v[o:o + n].reshape(np.shape(leaves[i]))
+            o += n
+        s1, sticks = layer.step(jax.tree_util.tree_unflatten(tdef, out),
+                                LayerInput(1.0, x_s, xh, f, f, field, LoopPoint(x_s, ())), P)
+        xh1, _ = helicopter_step(xh, Sticks(trim + u, sticks.roll), P, dt=dt)
+        return (jnp.concatenate([jnp.stack(list(xh1))] + [jnp.ravel(a) for a in (
+            jax.tree_util.tree_leaves(s1)[i] for i in real)]), sticks.coll - trim)
+
+    u0 = float(step(v0, 0.0)[1])                  # the stick the law commands there
+    n = len(v0)
+    Af, Cf = np.zeros((n, n)), np.zeros(n)
+    for j in range(n):
+        hj = 1e-5 * max(abs(v0[j]), 1e-3)
+        e = np.zeros(n)
+        e[j] = hj
+        (xp, yp), (xm, ym) = step(v0 + e, u0), step(v0 - e, u0)
+        Af[:, j] = (np.asarray(xp) - np.asarray(xm)) / (2 * hj)
+        Cf[j] = (float(yp) - float(ym)) / (2 * hj)
+    Bf = (np.asarray(step(v0, u0 + 1e-5)[0]) - np.asarray(step(v0, u0 - 1e-5)[0])) / 2e-5
+
+    # the project's free states, by name: the helicopter less y, v_y; the law's leaves less
+    # the held ones
+    free = [i for i, pth in enumerate(paths) if pth not in ("y", "v_y") and not any(
+        pth.endswith("." + h) for h in composed.ESTIMATOR_FREE)]
+    held = sorted(set(range(n)) - set(free))
+    assert len(free) == A.shape[0]
+    assert np.all(Af[np.ix_(free, held)] == 0) and np.all(Cf[held] == 0)
+    scale = np.abs(Af[np.ix_(free, free)]).max(0) + 1e-12
+    np.testing.assert_allclose(A / scale, Af[np.ix_(free, free)] / scale, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(B[:, 0], Bf[free], rtol=0, atol=1e-8 * np.abs(Bf).max())
+    np.testing.assert_allclose(C[0], Cf[free], rtol=0, atol=1e-7 * np.abs(Cf).max())
+    w = np.array([0.3, 2.0, 10.0])
+    z = np.exp(1j * w * dt)
+    L_fd = np.array([-(Cf @ np.linalg.solve(zz * np.eye(n) - Af, Bf)) for zz in z])
+    L = np.asarray(composed.composed_response(G, "height", P, w, options=opts, ss=(A, B, C)))
+    np.testing.assert_allclose(L, L_fd, rtol=1.2e-5)
+    # the estimator held (the hover's default) misses the loop through the estimates here
+    held_ss = composed.composed_loop(G, "height", P, options=opts, h0=h0, point=(x_h, st))
+    L_held = np.asarray(composed.composed_response(G, "height", P, w, options=opts,
+                                                   ss=held_ss))
+    assert np.max(np.abs(L_held / L_fd - 1)) > 0.1
 
 
 @pytest.mark.parametrize("adapt, leaf", [("disturbance", "omega_h"), ("parameters", "omega_f")])

@@ -4,6 +4,13 @@ commit before the plug-point redesign (`tests/golden_cases.py`, `tests/data/gold
 Tolerance: |new - old| <= 1e-12 max(1, |old|) for every array (the redesign reorders no
 arithmetic on the rollout path, so most agree bit for bit). Fails on any changed or missing
 array, so a behaviour change must regenerate its case on purpose.
+
+One exception, on purpose: the identification fit's numbers to 1e-10 max(1, |old|). Issue 17
+passed the logs to the fit as arguments instead of constants folded into its program (one
+compile serves every fit of the same shapes: the identification tests went from 318 s to
+92 s), and XLA then rounds in another order; the standard deviations of the poorly
+identified actuator constants (std ~20, a covariance of condition ~1e9) moved by 2e-12
+relative, every estimate by less than 2e-13.
 """
 import os
 
@@ -18,6 +25,7 @@ GROUPS = {"rollouts": gc.rollouts, "divert": gc.divert_position, "adapt": gc.ada
 PREFIX = {"rollouts": ("paper-", "literal-", "feedback-"), "divert": ("divert.",),
           "adapt": ("adapt-",), "gusts": ("gusts.",), "mc": ("mc.",), "ident": ("ident.",),
           "tune": ("tune.",)}
+TOL = {"ident": 1e-10}          # see the module docstring; every other group 1e-12
 
 
 def _compare(new: dict, group: str):
@@ -34,7 +42,7 @@ def _compare(new: dict, group: str):
         b = b.astype(float)
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=k)
         ok = ~np.isnan(b)
-        tol = 1e-12 * np.maximum(1.0, np.abs(b[ok]))
+        tol = TOL.get(group, 1e-12) * np.maximum(1.0, np.abs(b[ok]))
         diff = np.abs(a.astype(float)[ok] - b[ok])
         assert np.all(diff <= tol), (k, float(diff.max()))
 

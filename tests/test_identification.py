@@ -1,43 +1,129 @@
 """Identification from flight logs (docs/model.md section 12): recovery of constants 20 % off the
-defaults, honest sigmas, the identifiability report, strict logs, the params file everywhere,
-and the identified spread."""
+defaults from logs flown by an independent integrator (scipy's solve_ivp of the equations of
+section 3 written here in NumPy), honest sigmas, a model-mismatch log reported as a misfit,
+the identifiability report, strict logs and command line, the params file everywhere, and the
+identified spread."""
+import functools
 import json
+import math
 import os
+import re
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 import jaxemu as je
-from jaxemu.analysis.excitation import Excitation, synthesize_flight
-from jaxemu.io.flightlog import FlightLogError, read_log, write_log
+from jaxemu.io.flightlog import FlightLog, read_log, write_log
 from jaxemu.analysis.identification import DEFAULT_FREE, identify, output_error, prepare_segments
-from jaxemu.io.paramsfile import load_params_file, write_params_file
+from jaxemu.io.paramsfile import load_params_file
 from jaxemu.scenarios.spread import spread_from_file
 
 P0 = je.paper_params()
 OFF = {"act_a1": 1.2, "act_a0": 0.8, "act_b0": 0.85, "k_nl": 1.2, "z_w": 0.8, "y_v": 1.2,
        "k12": 0.8, "k13": 1.2}
 TRUTH = P0.replace(**{k: getattr(P0, k) * v for k, v in OFF.items()})
-STRONG = Excitation(coll_prbs=0.03, chirp_amp=0.02, roll_prbs=0.02)
+NOISE = (0.02, 0.002, 0.02, 0.002)          # z [m], phi [rad], y [m], theta0 [rad]
 
 
-def _logs(theta0=False, n=2, seconds=30.0, jitter=0.3, missing=0.05, truth=TRUTH):
-    logs = []
-    for i in range(n):
-        lg = synthesize_flight(truth, seconds=seconds, key=jax.random.PRNGKey(10 + i),
-                               theta0=theta0, jitter=jitter, excitation=STRONG)
-        rng = np.random.default_rng(i)
-        for k in ("z", "phi", "y"):
-            getattr(lg, k)[rng.random(len(lg.t)) < missing] = np.nan
-        logs.append(lg)
-    return logs
+# ------------------------------------------------- an independent flight: solve_ivp, NumPy
+
+def _rhs(t, x, coll, roll, p, tau_roll, wind_y):
+    """docs/model.md section 3 in plain NumPy; with tau_roll > 0 a first-order roll actuator
+    lag (state x[8], the roll stick the rotor sees) and wind_y a steady lateral wind [m/s]:
+    two effects the identified model lacks."""
+    h, v, phi, q, th, dth, y, vy = x[:8]
+    gam = p.k_nl * (p.c_atm**3 / 3.0 * th - p.c_atm**2 / 2.0)
+    roll_rotor = x[8] if tau_roll > 0 else roll
+    dx = [v, gam * math.cos(phi) / p.m_h - p.g_h + p.z_w * v,
+          q, -p.k13 * q + p.k12 * roll_rotor,
+          dth, -p.act_a1 * dth - p.act_a0 * th + p.act_b0 * coll,
+          vy, gam * math.sin(phi) / p.m_h + p.y_v * (vy - wind_y)]
+    return dx + ([(roll - x[8]) / tau_roll] if tau_roll > 0 else [])
+
+
+@functools.lru_cache(maxsize=None)
+def _reference_flight(p, seconds, seed, jitter, tau_roll=0.0, wind_y=0.0, rate=50.0,
+                      h0=50.0):
+    """(t, coll, roll, states (N, 8)): a hover-hold pilot plus a PRBS and a chirp on the
+    collective and a PRBS on the roll stick, the sticks held from each log time to the next
+    (docs/model.md section 12's zero-order hold at the log's own, jittered, rate), each interval
+    integrated by solve_ivp (DOP853, rtol 1e-10), the states sampled at the log's times."""
+    rng = np.random.default_rng(1000 + seed)
+    n = int(round(seconds * rate)) + 1
+    t = np.arange(n) / rate
+    t[1:-1] += jitter * rng.uniform(-1.0, 1.0, n - 2) / rate
+    bc = rng.choice([-1.0, 1.0], int(seconds / 0.4) + 2)
+    br = rng.choice([-1.0, 1.0], int(seconds / 0.3) + 2)
+    lr = math.log(5.0 / 0.1)                       # chirp 0.1 -> 5 Hz
+    chirp = np.sin(2 * math.pi * 0.1 * seconds / lr * (np.exp(t / seconds * lr) - 1))
+    ex_c = 0.03 * bc[(t / 0.4).astype(int)] + 0.02 * chirp
+    ex_r = 0.02 * br[(t / 0.3).astype(int)]
+    th_h = (p.m_h * p.g_h / p.k_nl + p.c_atm**2 / 2.0) * 3.0 / p.c_atm**3
+    trim = p.act_a0 * th_h / p.act_b0
+    x = np.array([h0, 0, 0, 0, th_h, 0, 0, 0] + ([0.0] if tau_roll > 0 else []), float)
+    X, coll, roll, integ = np.zeros((n, 8)), np.zeros(n), np.zeros(n), 0.0
+    for k in range(n):
+        X[k] = x[:8]
+        e = h0 - x[0]
+        coll[k] = trim + 0.05 * e - 0.04 * x[1] + 0.01 * integ + ex_c[k]
+        roll[k] = (-0.02 * x[6] - 0.05 * x[7] - x[2]) - 0.2 * x[3] + ex_r[k]
+        if k < n - 1:
+            x = solve_ivp(_rhs, (t[k], t[k + 1]), x, method="DOP853", rtol=1e-10, atol=1e-12,
+                          args=(coll[k], roll[k], p, tau_roll, wind_y)).y[:, -1]
+            integ += e * (t[k + 1] - t[k])
+    return t, coll, roll, X
+
+
+def _log(p=None, seconds=30.0, seed=0, jitter=0.3, missing=0.05, theta0=False, noise=NOISE,
+         **effects):
+    """A FlightLog of `_reference_flight` with Gaussian noise and missing measured cells."""
+    t, coll, roll, X = _reference_flight(TRUTH if p is None else p, seconds, seed, jitter,
+                                         **effects)
+    rng = np.random.default_rng(seed)
+    meas = {"z": -X[:, 0], "phi": X[:, 2], "y": X[:, 6], "theta0": X[:, 4]}
+    out = {}
+    for i, k in enumerate(("z", "phi", "y", "theta0")):
+        v = meas[k] + noise[i] * rng.standard_normal(len(t))
+        v[rng.random(len(t)) < missing] = np.nan
+        out[k] = v
+    if not theta0:
+        out["theta0"] = np.full(len(t), np.nan)
+    return FlightLog(t, coll, roll, out["z"], out["phi"], out["y"], out["theta0"],
+                     f"reference{seed}")
+
+
+def _logs(theta0=False, n=2, seconds=30.0, jitter=0.3, missing=0.05, truth=None):
+    return [_log(truth, seconds, 10 + i, jitter, missing, theta0) for i in range(n)]
+
+
+def test_the_reference_flight_is_rk4_of_the_model_to_its_truncation_error(x64):
+    """The independent log and jaxemu's helicopter (RK4, the identification's model) agree,
+    from the same initial state and sticks, to RK4's O(dt^4) error: measured 2.9e-6 (in
+    dtheta0) over 4 s at dt = 0.01, 16-18 x that at dt = 0.02; a wrong term on either side
+    would not (this ties the test's plant to docs/model.md section 3)."""
+    from jaxemu.plants.helicopter import HelicopterState, Sticks, helicopter_step
+    t, coll, roll, X = _reference_flight(TRUTH, 4.0, 0, 0.0)
+    assert np.ptp(X[:, 0]) > 0.5 and np.ptp(X[:, 2]) > 0.03      # it is excited
+    err = []
+    for sub in (2, 1):                       # RK4 steps of 0.01 and 0.02 s per interval
+        step = jax.jit(lambda x, u: helicopter_step(x, u, TRUTH, dt=0.02 / sub)[0])
+        x = HelicopterState(*X[0])
+        for k in range(len(t) - 1):
+            for _ in range(sub):
+                x = step(x, Sticks(coll[k], roll[k]))
+        err.append(np.abs(np.array(x) - X[-1]))
+    assert err[0].max() <= 1e-5, err[0]
+    assert 12 <= err[1].max() / err[0].max() <= 22          # fourth order: 2^4
 
 
 @pytest.mark.parametrize("theta0", [False, True])
 def test_recovers_constants_20_percent_off_the_defaults(theta0):
-    """Two 30 s logs, a non-uniform time base, 5 % of the measured cells missing."""
+    """Two 30 s logs flown by solve_ivp (not the fit's own RK4), a non-uniform time base, 5 %
+    of the measured cells missing: every constant within 5 % (actuator, theta0 not logged)
+    or 2 %, and within 2.5 reported sigmas of the truth (measured at most 1.8)."""
     logs = _logs(theta0)
     assert np.ptp(np.diff(logs[0].t)) > 0.005 and np.isnan(logs[0].z).any()
     r = identify(logs, P0)
@@ -45,11 +131,55 @@ def test_recovers_constants_20_percent_off_the_defaults(theta0):
         est, tr = float(getattr(r.params, n)), float(getattr(TRUTH, n))
         tol = 0.05 if (n.startswith("act_") and not theta0) else 0.02
         assert abs(est / tr - 1) <= tol, (n, est, tr)
-        assert abs(est - tr) <= 3.5 * r.std[n], (n, est, tr, r.std[n])
+        assert abs(est - tr) <= 2.5 * r.std[n], (n, est, tr, r.std[n])
     assert r.fit["rms_z"] <= 1.5 * 0.02
     assert all(r.identifiable) and 0.8 < r.residual_sigma < 1.2
+    # the model fits: residuals at the noise in every channel, no misfit reported
+    assert r.converged and not r.misfit
+    assert set(r.noise_ratio) == ({"z", "phi", "y", "theta0"} if theta0 else {"z", "phi", "y"})
+    assert all(0.9 < v < 1.1 for v in r.noise_ratio.values()), r.noise_ratio
+    assert all(abs(v) < 0.06 for v in r.residual_acf1.values()), r.residual_acf1
     np.testing.assert_allclose(np.diag(r.correlation), 1.0, rtol=1e-9)
     assert ("rms_theta0" in r.fit) == theta0
+
+
+def test_a_steady_wind_the_model_lacks_is_reported_as_a_misfit(tmp_path, capsys):
+    """A 20 s log flown in a steady 2 m/s lateral wind (y_v (v_y - 2) in the independent
+    plant; the identified model has still air): the fit cannot absorb it, its residual RMS is
+    several times the noise (measured: phi 4-17 x, y 3-10 x) and the command line says the
+    model misfits, in its output, its report and the params file."""
+    from tuning.identify import main
+    log = str(tmp_path / "windy.csv")
+    write_log(log, _log(None, 20.0, 3, 0.0, 0.0, wind_y=2.0))
+    out, rep = tmp_path / "heli.json", tmp_path / "rep.json"
+    assert main([log, "--out", str(out), "--json", str(rep)]) == 0
+    text = capsys.readouterr().out
+    assert "WARNING: model misfit" in text
+    d = json.load(open(rep))
+    assert d["misfit"] is True and d["misfit_factor"] == 2.0
+    assert d["noise_ratio"]["phi"] >= 2 and d["noise_ratio"]["y"] >= 2, d["noise_ratio"]
+    assert d["fit"]["rms_y"] >= 2 * 0.02 and d["fit"]["rms_phi"] >= 2 * 0.002
+    pf = json.load(open(out))
+    assert pf["misfit"] is True and pf["noise_ratio"] == d["noise_ratio"]
+    assert d["residual_acf1"]["phi"] > 0.5 and d["residual_acf1"]["y"] > 0.5
+
+
+def test_a_roll_lag_the_fit_absorbs_shows_as_correlated_residuals(tmp_path, capsys):
+    """A first-order roll-actuator lag of 0.15 s: the fit absorbs most of it into k12 and k13
+    (measured: k12 61 % off with a 0.4 % sigma), the residual RMS stays under 2 x the noise
+    (phi 1.67 x), so no misfit is claimed, but the residuals are correlated (lag-1
+    autocorrelation of phi 0.62 where white noise gives 0 +- 0.06) and the command line says
+    so. (The honest limit of a residual-size test.)"""
+    from tuning.identify import main
+    log = str(tmp_path / "lag.csv")
+    write_log(log, _log(None, 20.0, 3, 0.0, 0.0, tau_roll=0.15))
+    rep = tmp_path / "rep.json"
+    assert main([log, "--out", str(tmp_path / "h.json"), "--json", str(rep)]) == 0
+    assert "NOTE: correlated residuals" in capsys.readouterr().out
+    d = json.load(open(rep))
+    assert d["misfit"] is False and 1.3 < d["noise_ratio"]["phi"] < 2
+    assert d["residual_acf1"]["phi"] > 0.5
+    assert abs(d["estimates"]["k12"]["value"] / float(TRUTH.k12) - 1) > 0.3
 
 
 def test_m_h_free_as_well_is_flagged_not_identifiable():
@@ -100,6 +230,11 @@ BAD = {
     "one row": ("t,delta_coll,delta_roll,z,phi,y\n0,0.1,0,-50,0,0\n", "at least two rows"),
     "text": ("t,delta_coll,delta_roll,z,phi,y\n0,0.1,0,-50,0,0\n0.02,0.1,0,abc,0,0\n",
              "row 2: z"),
+    # a file cut short in its last row: not a missing sample plus a value
+    "short row": ("t,delta_coll,delta_roll,z,phi,y\n0,0.1,0,-50,0,0\n0.02,0.1,0,-50,0,0\n"
+                  "0.04,0.1,0\n", "row 3: has 3 cells, the header has 6"),
+    "long row": ("t,delta_coll,delta_roll,z,phi,y\n0,0.1,0,-50,0,0\n0.02,0.1,0,-50,0,0,7\n",
+                 "row 2: has 7 cells, the header has 6"),
 }
 
 
@@ -152,6 +287,21 @@ def test_the_params_file_round_trips_into_tune_evaluate_and_montecarlo(tmp_path,
     assert mc_main(["--n", "4", "--spread", "identified"]) == 2   # needs --params
 
 
+def _assert_draws_match(X, mean, s, C):
+    """n draws X (n, k) against N(mean, diag(s) C diag(s)), entry by entry and relative to each
+    entry's size, each within 4 standard errors: means 4 s/sqrt(n), standard deviations
+    4 s / sqrt(2 n) (relative: the sample variance's 4 sqrt(2/n)), correlations
+    4 (1 - rho^2)/sqrt(n)."""
+    n = X.shape[0]
+    assert np.all(np.abs(X.mean(0) - mean) < 4 * s / np.sqrt(n))
+    sd = X.std(0, ddof=1)
+    np.testing.assert_allclose(sd ** 2 / s ** 2, 1.0, rtol=0, atol=4 * np.sqrt(2 / n))
+    R = np.corrcoef(X.T)
+    tol = 4 * (1 - C ** 2) / np.sqrt(n)
+    off = ~np.eye(len(s), dtype=bool)
+    assert np.all(np.abs(R - C)[off] < tol[off]), (R, C)
+
+
 def test_draws_of_the_identified_spread_have_its_mean_and_covariance(x64):
     std = {"k_nl": 2e-4, "z_w": 5e-3, "act_b0": 4.0}
     C = np.array([[1.0, 0.6, -0.3], [0.6, 1.0, 0.2], [-0.3, 0.2, 1.0]])
@@ -162,10 +312,12 @@ def test_draws_of_the_identified_spread_have_its_mean_and_covariance(x64):
     X = np.stack([np.asarray(getattr(draws, n)) for n in std], 1)
     mean = np.array([float(getattr(P0, n)) for n in std])
     s = np.array(list(std.values()))
-    cov = np.outer(s, s) * C
-    se = s / np.sqrt(1e5)
-    assert np.all(np.abs(X.mean(0) - mean) < 4 * se)
-    np.testing.assert_allclose(np.cov(X.T), cov, rtol=0, atol=4 * np.outer(s, s).max() / 316)
+    _assert_draws_match(X, mean, s, C)
+    # the check sees a spread without its correlations, or with a variance 5 % off
+    with pytest.raises(AssertionError):
+        _assert_draws_match(X, mean, s, np.eye(3))
+    with pytest.raises(AssertionError):
+        _assert_draws_match(X, mean, s * np.array([1.0, 1.025, 1.0]), C)
     with pytest.raises(ValueError, match="identified"):
         spread_from_file({"params": P0})
 
@@ -180,3 +332,40 @@ def test_synthesize_cli_and_its_bad_arguments(tmp_path):
     assert main(["--synthesize", str(tmp_path / "x.csv"), "--noise-z", "-0.1"]) == 2
     assert main([str(out)]) == 2                               # no --out
     assert main([str(out), "--out", str(tmp_path / "h.json"), "--free", "k_nl,warp"]) == 2
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--sigma", "-1", "0.01", "0.01"], "--sigma Z must be positive and finite"),
+    (["--sigma", "0.02", "0", "0.02"], "--sigma PHI must be positive and finite"),
+    (["--sigma", "0.02", "0.002", "nan"], "--sigma Y must be positive and finite"),
+    (["--sigma", "0.02", "inf", "0.02"], "--sigma PHI must be positive and finite"),
+    (["--segment", "0"], "--segment must be positive"),
+    (["--out", "FILE/heli.json"], "--out"),
+    (["--json", "FILE/r.json"], "--json"),
+    (["--plot", "FILE/fit"], "--plot"),
+    (["--json", "OUT"], "--json"),                       # the same file as --out
+])
+def test_bad_arguments_exit_2_before_the_fit_and_write_nothing(tmp_path, capsys, monkeypatch,
+                                                               argv, match):
+    import jaxemu.cli.identify as cli
+    monkeypatch.setattr(cli, "identify", lambda *a, **k: pytest.fail("the fit ran"))
+    log = tmp_path / "l.csv"
+    write_log(str(log), _logs(n=1, seconds=2.0)[0])
+    (tmp_path / "FILE").write_text("a regular file in the way")
+    out = tmp_path / "heli.json"
+    argv = [str(tmp_path / a) if a.startswith("FILE") else str(out) if a == "OUT" else a
+            for a in argv]
+    full = [str(log)] + (["--out", str(out)] if "--out" not in argv else []) + argv
+    before = sorted(os.listdir(tmp_path))
+    assert cli.main(full) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and match in err, err
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_synthesize_refuses_an_output_under_a_file(tmp_path, capsys):
+    from tuning.identify import main
+    (tmp_path / "FILE").write_text("x")
+    assert main(["--synthesize", str(tmp_path / "FILE" / "s.csv"), "--seconds", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --synthesize") and "is a file, not a folder" in err

@@ -14,7 +14,9 @@ crossover (|L| = 1) with the smallest |PM|, the delay margin = that PM [rad] / t
 crossover frequency; Ms = max |1/(1 + L)|; the symmetric disk margin
 alpha = 1 / max |1/(1 + L) - 1/2| with its gain range [(2 - alpha)/(2 + alpha),
 (2 + alpha)/(2 - alpha)] and phase range +-2 atan(alpha/2). A loop whose closed-loop poles
-lie outside the unit circle is reported as unstable instead.
+lie outside the unit circle is reported as unstable instead (in `loop_margins`, with ki = 0
+the PID's unused integral state, an eigenvalue 1 that no signal of the loop sees, is left
+out: a PD loop is not marginal).
 
 Two executors: `loop_margins` (NumPy, crossings refined by root finding: the report, the
 CLI, the checks against python-control) and `grid_margins` (JAX, crossings interpolated on
@@ -148,8 +150,14 @@ def loop_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, x
     plant = tuple(np.asarray(v, float) for v in loop_plant(loop, params, dt=dt, x_h=x_h,
                                                             sticks=sticks))
     g = Gains(*(float(v) for v in gains))
-    poles = np.linalg.eigvals(np.asarray(closed_loop_matrix(g, loop, params, dt=dt,
-                                                            plant=plant), float))
+    M = np.asarray(closed_loop_matrix(g, loop, params, dt=dt, plant=plant), float)
+    if pid_gains(g, loop)[2] == 0.0:
+        # ki = 0: the PID's integral state feeds nothing (its column is ki Bd = 0), so its
+        # eigenvalue 1 is no pole of the loop (neither the stick nor the output sees it);
+        # it would read as marginal instability of every PD loop
+        i = plant[0].shape[0]
+        M = np.delete(np.delete(M, i, 0), i, 1)
+    poles = np.linalg.eigvals(M)
     return margins_of(lambda w: _np_response(g, loop, plant, w, dt), poles, dt, n)
 
 

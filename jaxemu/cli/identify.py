@@ -9,12 +9,19 @@
 
 The fit (`jaxemu.identify`) starts from the prior (--params, default the paper's constants),
 writes the params file (docs/model.md section 12: params, std, free, correlation, fit, logs, plus the
-identifiability report) and prints the estimates and the identifiability report. A bad log
-exits 2 naming the file and the row, and nothing is written.
+identifiability report) and prints the estimates and the identifiability report. When a
+channel's residual RMS exceeds twice its --sigma, the model misfits the logs (an effect it
+lacks): a "WARNING: model misfit" line says so, and the params file and the JSON report
+record it ("misfit", "noise_ratio"); its sigmas are then not an uncertainty to trust.
+A bad log, a non-positive or non-finite --sigma, or an output path that cannot be written
+(checked before any work) exits 2 with a one-line "error: ..." naming the file and row or
+the option, and nothing is written.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import sys
 
@@ -23,10 +30,21 @@ import numpy as np
 import jaxemu as je
 from jaxemu.io.flightlog import FlightLogError, read_log, write_log
 from jaxemu.analysis.identification import DEFAULT_FREE, identify
-from jaxemu.core.jsonio import json_number, write_json_atomic
-from jaxemu.io.paramsfile import ParamsFileError, load_params_file, write_params_file
+from jaxemu.core.jsonio import check_output_paths, json_number, png_path, write_all
+from jaxemu.io.paramsfile import ParamsFileError, load_params_file, params_to_json
 
-__all__ = ["main", "report_text", "report_json"]
+__all__ = ["main", "report_text", "report_json", "misfit_line"]
+
+
+def misfit_line(r) -> str | None:
+    """The warning line of a fit whose residuals exceed the noise (None: no misfit)."""
+    if not r.misfit:
+        return None
+    bad = ", ".join(f"{k} {v:.2f} x" for k, v in r.noise_ratio.items()
+                    if v > r.misfit_factor)
+    return (f"WARNING: model misfit: residual RMS / noise sigma {bad} (above "
+            f"{r.misfit_factor:g} x): the model lacks something these logs hold; the "
+            f"estimates and their sigmas are not to be trusted")
 
 
 def report_json(r, params0) -> dict:
@@ -43,7 +61,10 @@ def report_json(r, params0) -> dict:
             "directions": {"names": list(r.free),
                            "rows": np.asarray(r.directions, float).round(6).tolist()}},
         "fit": r.fit, "residual_sigma": r.residual_sigma, "steps": r.steps,
-        "seconds": r.seconds}
+        "seconds": r.seconds, "converged": bool(r.converged), "misfit": bool(r.misfit),
+        "noise_ratio": {k: float(v) for k, v in r.noise_ratio.items()},
+        "residual_acf1": {k: float(v) for k, v in r.residual_acf1.items()},
+        "misfit_factor": float(r.misfit_factor)}
 
 
 def report_text(r, params0) -> str:
@@ -66,6 +87,17 @@ def report_text(r, params0) -> str:
                                                   if k.startswith("rms_"))
                  + f" over {f['n_samples']} samples; residual sigma {r.residual_sigma:.3f} "
                  f"(1: the assumed noise); {r.steps} solver steps, {r.seconds:.1f} s")
+    warn = misfit_line(r)
+    if warn:
+        lines.append(warn)
+    corr = {k: v for k, v in r.residual_acf1.items() if v > 0.5}
+    if corr and not r.misfit:
+        lines.append("NOTE: correlated residuals (lag-1 autocorrelation " + ", ".join(
+            f"{k} {v:.2f}" for k, v in corr.items()) + "): an unmodelled dynamic the fit "
+            "absorbs, or coloured sensor noise; the sigmas may be optimistic")
+    if not r.converged:
+        lines.append(f"WARNING: the solver did not converge in {r.steps} steps: the estimates "
+                     f"are where it stopped")
     return "\n".join(lines)
 
 
@@ -97,26 +129,16 @@ def main(argv=None) -> int:
                     help="non-uniform time base: each time moves by up to JITTER/rate")
     a = ap.parse_args(argv)
     try:
+        check_output_paths(out=a.out, json=a.json_out, plot=a.plot and png_path(a.plot),
+                           synthesize=a.synthesize)
+        for name, v in zip(("Z", "PHI", "Y"), a.sigma):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"--sigma {name} must be positive and finite, got {v!r}")
+        if not (math.isfinite(a.segment) and a.segment > 0):
+            raise ValueError(f"--segment must be positive and finite, got {a.segment!r}")
         params0 = load_params_file(a.params)["params"] if a.params else je.paper_params()
         if a.synthesize:
-            if a.logs or a.out:
-                raise ValueError("--synthesize writes a log: give no LOG files and no --out")
-            for k in ("seconds", "rate"):
-                if not getattr(a, k) > 0:
-                    raise ValueError(f"--{k} must be > 0")
-            for k in ("noise_z", "noise_phi", "noise_y"):
-                if not getattr(a, k) >= 0:
-                    raise ValueError(f"--{k.replace('_', '-')} must be >= 0")
-            import jax
-            from jaxemu.analysis.excitation import synthesize_flight
-            log = synthesize_flight(params0, seconds=a.seconds, rate=a.rate,
-                                    key=jax.random.PRNGKey(a.seed), noise_z=a.noise_z,
-                                    noise_phi=a.noise_phi, noise_y=a.noise_y, theta0=a.theta0,
-                                    jitter=a.jitter)
-            write_log(a.synthesize, log)
-            print(f"wrote {a.synthesize}: {len(log.t)} samples over {a.seconds:g} s at "
-                  f"{a.rate:g} Hz{' with theta0' if a.theta0 else ''}")
-            return 0
+            return _synthesize(a, params0)
         if not a.logs or not a.out:
             raise ValueError("identification needs LOG files and --out PARAMS.json")
         free = tuple(x.strip() for x in a.free.split(",")) if a.free else DEFAULT_FREE
@@ -131,17 +153,44 @@ def main(argv=None) -> int:
     r = identify(logs, params0, free, sigma=sig, segment=a.segment)
     print(report_text(r, params0))
     rep = report_json(r, params0)
-    write_params_file(a.out, r.params, std=r.std, free=list(r.free),
-                      correlation=np.asarray(r.correlation, float).round(12).tolist(),
-                      fit=r.fit, logs=list(a.logs), identifiability=rep["identifiability"])
+    pf = {"params": params_to_json(r.params), "std": r.std, "free": list(r.free),
+          "correlation": np.asarray(r.correlation, float).round(12).tolist(), "fit": r.fit,
+          "logs": list(a.logs), "identifiability": rep["identifiability"],
+          "misfit": rep["misfit"], "noise_ratio": rep["noise_ratio"]}
+    dump = lambda d: (lambda f: json.dump(d, f, indent=1, allow_nan=False))
+    # the params file and the report: both or neither
+    write_all([(a.out, dump(pf), False)] + ([(a.json_out, dump(rep), False)]
+                                             if a.json_out else []))
     print("wrote", a.out)
     if a.json_out:
-        write_json_atomic(a.json_out, rep)
         print("wrote", a.json_out)
     if a.plot:
         from jaxemu.io.plots import plot_identification
         print("wrote", plot_identification(r.predictions, a.plot,
                                            f"identification fit: {', '.join(os.path.basename(p) for p in a.logs)}"))
+    return 0
+
+
+def _synthesize(a, params0) -> int:
+    """--synthesize: a synthetic flight log (docs/model.md section 12) of `params0`'s helicopter
+    (ValueError on a bad argument, before anything is written)."""
+    if a.logs or a.out:
+        raise ValueError("--synthesize writes a log: give no LOG files and no --out")
+    for k in ("seconds", "rate"):
+        if not getattr(a, k) > 0:
+            raise ValueError(f"--{k} must be > 0")
+    for k in ("noise_z", "noise_phi", "noise_y"):
+        if not getattr(a, k) >= 0:
+            raise ValueError(f"--{k.replace('_', '-')} must be >= 0")
+    import jax
+    from jaxemu.analysis.excitation import synthesize_flight
+    log = synthesize_flight(params0, seconds=a.seconds, rate=a.rate,
+                            key=jax.random.PRNGKey(a.seed), noise_z=a.noise_z,
+                            noise_phi=a.noise_phi, noise_y=a.noise_y, theta0=a.theta0,
+                            jitter=a.jitter)
+    write_log(a.synthesize, log)
+    print(f"wrote {a.synthesize}: {len(log.t)} samples over {a.seconds:g} s at "
+          f"{a.rate:g} Hz{' with theta0' if a.theta0 else ''}")
     return 0
 
 

@@ -3,9 +3,10 @@
 Columns: t [s] (strictly increasing, any spacing), delta_coll, delta_roll [rad] (the sticks
 applied, held from their sample time to the next), z [m, positive down], phi [rad], y [m],
 optional theta0 [rad]. An empty cell in a measured column is a missing sample. Reading is
-strict: a missing required column, a non-monotone t, a non-finite stick, a non-numeric
-measured value or fewer than two rows is a `FlightLogError` naming the file and the row (row 1
-is the first data row).
+strict: a missing required column, a row with fewer or more cells than the header (as a file
+cut short leaves: not read as missing samples), a non-monotone t, a non-finite stick, a
+non-numeric measured value or fewer than two rows is a `FlightLogError` naming the file and
+the row (row 1 is the first data row).
 """
 from __future__ import annotations
 
@@ -59,6 +60,14 @@ def read_log(path: str) -> FlightLog:
         raise FlightLogError(f"{path}: needs at least two rows, has {len(rows)}")
     cols = {c: np.full(len(rows), np.nan) for c in REQUIRED + ("theta0",)}
     for i, row in enumerate(rows, start=1):
+        # csv.DictReader puts a longer row's extra cells under None and fills a shorter
+        # row's missing cells with None (an empty cell is "", never None)
+        extra = row.get(None) or []
+        short = sum(1 for c in header if row.get(c) is None)
+        if extra or short:
+            cells = len(header) + len(extra) - short
+            raise FlightLogError(f"{path}: row {i}: has {cells} cells, the header has "
+                                 f"{len(header)} (a row cut short or with extra cells)")
         for c in ("t", "delta_coll", "delta_roll"):
             try:
                 v = float(row[c])
