@@ -37,8 +37,11 @@ def test_random_batch_is_feasible_deterministic_and_heldout_disjoint():
     h = batches.heldout_batch(r, g, shape=(3, 3, 3))
     G, H = np.stack(batches.as_arrays(g), 1), np.stack(batches.as_arrays(h), 1)
     assert not np.any(np.all(np.isclose(G[:, None], H[None]), -1))
+    with pytest.raises(ValueError, match="no feasible landing in the ranges"):
+        Ranges(z0=(-300, -290), tf=(8, 8), amax=1)
+    # feasible only for |z0| <= 1.07 m of a 299 m range: rejection sampling gives up
     with pytest.raises(ValueError, match="too few feasible"):
-        batches.random_batch(jax.random.PRNGKey(0), 4, Ranges(z0=(-300, -290), tf=(8, 8), amax=1))
+        batches.random_batch(jax.random.PRNGKey(0), 4, Ranges(z0=(-300, -1), tf=(8, 8), amax=0.1))
 
 
 @pytest.mark.parametrize("mode", je.MODES)
