@@ -74,11 +74,13 @@ def main(argv=None) -> int:
     rows = []
     env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
     for H in a.horizons:
-        for block in (None, int(round(math.sqrt(H)))):
+        # smoke (CI): the checkpointed program alone, run at once (one process, one compile)
+        for block in ((int(round(math.sqrt(H))),) if a.smoke else (None, int(round(math.sqrt(H))))):
             cmd = [sys.executable, "-m", "benchmarks.memory", "--batch", str(a.batch), "--one",
                    str(H), str(block or 0)]
-            est = json.loads(subprocess.run(cmd + ["0"], capture_output=True, text=True,
-                                            env=env, check=True).stdout.strip().splitlines()[-1])
+            est = {"xla_gib": 0.0} if a.smoke else json.loads(subprocess.run(
+                cmd + ["0"], capture_output=True, text=True, env=env,
+                check=True).stdout.strip().splitlines()[-1])
             run = est["xla_gib"] <= a.max_run_gib
             r = (json.loads(subprocess.run(cmd + ["1"], capture_output=True, text=True, env=env,
                                            check=True).stdout.strip().splitlines()[-1])

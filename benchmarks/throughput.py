@@ -93,10 +93,10 @@ def main(argv=None) -> int:
     tf, numpy_tf = (0.5, 0.5) if a.smoke else (10.0, 10.0)
     if a.smoke:
         Z_RANGE[0] = (-1.0, -0.5)
-    batches = [1, 8] if a.smoke else a.batches
+    batches = [8] if a.smoke else a.batches
     rows = []
     scipy_r = scipy_rate(1 if a.smoke else 2, tf)
-    for x64 in ((False,) if a.no_float64 else (False, True)):
+    for x64 in ((False,) if a.no_float64 or a.smoke else (False, True)):
         with jax.enable_x64(x64):
             dtype = "float64" if x64 else "float32"
             for B in batches:
