@@ -5,7 +5,6 @@ the identifiability report, strict logs and command line, the params file everyw
 identified spread."""
 import functools
 import json
-import math
 import os
 import re
 
@@ -13,9 +12,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 import jaxemu as je
+from benchmarks.identify import reference_flight
 from jaxemu.io.flightlog import FlightLog, read_log, write_log
 from jaxemu.analysis.identification import DEFAULT_FREE, identify, output_error, prepare_segments
 from jaxemu.io.paramsfile import load_params_file
@@ -30,51 +29,13 @@ NOISE = (0.02, 0.002, 0.02, 0.002)          # z [m], phi [rad], y [m], theta0 [r
 
 # ------------------------------------------------- an independent flight: solve_ivp, NumPy
 
-def _rhs(t, x, coll, roll, p, tau_roll, wind_y):
-    """docs/model.md section 3 in plain NumPy; with tau_roll > 0 a first-order roll actuator
-    lag (state x[8], the roll stick the rotor sees) and wind_y a steady lateral wind [m/s]:
-    two effects the identified model lacks."""
-    h, v, phi, q, th, dth, y, vy = x[:8]
-    gam = p.k_nl * (p.c_atm**3 / 3.0 * th - p.c_atm**2 / 2.0)
-    roll_rotor = x[8] if tau_roll > 0 else roll
-    dx = [v, gam * math.cos(phi) / p.m_h - p.g_h + p.z_w * v,
-          q, -p.k13 * q + p.k12 * roll_rotor,
-          dth, -p.act_a1 * dth - p.act_a0 * th + p.act_b0 * coll,
-          vy, gam * math.sin(phi) / p.m_h + p.y_v * (vy - wind_y)]
-    return dx + ([(roll - x[8]) / tau_roll] if tau_roll > 0 else [])
-
-
 @functools.lru_cache(maxsize=None)
 def _reference_flight(p, seconds, seed, jitter, tau_roll=0.0, wind_y=0.0, rate=50.0,
                       h0=50.0):
-    """(t, coll, roll, states (N, 8)): a hover-hold pilot plus a PRBS and a chirp on the
-    collective and a PRBS on the roll stick, the sticks held from each log time to the next
-    (docs/model.md section 12's zero-order hold at the log's own, jittered, rate), each interval
-    integrated by solve_ivp (DOP853, rtol 1e-10), the states sampled at the log's times."""
-    rng = np.random.default_rng(1000 + seed)
-    n = int(round(seconds * rate)) + 1
-    t = np.arange(n) / rate
-    t[1:-1] += jitter * rng.uniform(-1.0, 1.0, n - 2) / rate
-    bc = rng.choice([-1.0, 1.0], int(seconds / 0.4) + 2)
-    br = rng.choice([-1.0, 1.0], int(seconds / 0.3) + 2)
-    lr = math.log(5.0 / 0.1)                       # chirp 0.1 -> 5 Hz
-    chirp = np.sin(2 * math.pi * 0.1 * seconds / lr * (np.exp(t / seconds * lr) - 1))
-    ex_c = 0.03 * bc[(t / 0.4).astype(int)] + 0.02 * chirp
-    ex_r = 0.02 * br[(t / 0.3).astype(int)]
-    th_h = (p.m_h * p.g_h / p.k_nl + p.c_atm**2 / 2.0) * 3.0 / p.c_atm**3
-    trim = p.act_a0 * th_h / p.act_b0
-    x = np.array([h0, 0, 0, 0, th_h, 0, 0, 0] + ([0.0] if tau_roll > 0 else []), float)
-    X, coll, roll, integ = np.zeros((n, 8)), np.zeros(n), np.zeros(n), 0.0
-    for k in range(n):
-        X[k] = x[:8]
-        e = h0 - x[0]
-        coll[k] = trim + 0.05 * e - 0.04 * x[1] + 0.01 * integ + ex_c[k]
-        roll[k] = (-0.02 * x[6] - 0.05 * x[7] - x[2]) - 0.2 * x[3] + ex_r[k]
-        if k < n - 1:
-            x = solve_ivp(_rhs, (t[k], t[k + 1]), x, method="DOP853", rtol=1e-10, atol=1e-12,
-                          args=(coll[k], roll[k], p, tau_roll, wind_y)).y[:, -1]
-            integ += e * (t[k + 1] - t[k])
-    return t, coll, roll, X
+    """(t, coll, roll, states (N, 8)): `benchmarks.identify.reference_flight`, the flight
+    written apart from jaxemu (plain NumPy plant, solve_ivp), cached per arguments."""
+    return reference_flight(p, seconds, seed, rate=rate, jitter=jitter, h0=h0,
+                            tau_roll=tau_roll, wind_y=wind_y)
 
 
 def _log(p=None, seconds=30.0, seed=0, jitter=0.3, missing=0.05, theta0=False, noise=NOISE,

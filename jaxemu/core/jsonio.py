@@ -8,7 +8,19 @@ import os
 import tempfile
 
 __all__ = ["write_atomic", "write_json_atomic", "json_number", "from_json_number",
-           "check_output_paths", "png_path", "write_all"]
+           "check_output_paths", "png_path", "write_all", "read_json"]
+
+
+def read_json(path: str, what: str, error=ValueError):
+    """The JSON content of `path`; an unreadable file or invalid JSON raises `error` (a
+    ValueError subclass) naming `what` ("gains file", "params file"), the path and the line."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except OSError as e:
+        raise error(f"cannot read {what} {path!r}: {e.strerror}") from None
+    except json.JSONDecodeError as e:
+        raise error(f"{what} {path!r} is not valid JSON: {e.msg} (line {e.lineno})") from None
 
 
 def check_output_paths(*, folders: tuple = (), **paths) -> None:

@@ -14,7 +14,6 @@ written atomically (temporary file + fsync + os.replace).
 """
 from __future__ import annotations
 
-import json
 import math
 import platform
 
@@ -22,7 +21,7 @@ import jax
 import numpy as np
 
 from ..emulation.emulator import Gains
-from ..core.jsonio import write_json_atomic
+from ..core.jsonio import read_json, write_json_atomic
 from ..core.options import check_options
 from ..emulation.laws import MODES
 
@@ -86,14 +85,7 @@ def load_gains_file(path: str) -> dict:
 
     Raises GainsFileError (a ValueError) naming what is missing or wrong.
     """
-    try:
-        with open(path) as f:
-            payload = json.load(f)
-    except OSError as e:
-        raise GainsFileError(f"cannot read gains file {path!r}: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        raise GainsFileError(f"gains file {path!r} is not valid JSON: {e.msg} "
-                             f"(line {e.lineno})") from None
+    payload = read_json(path, "gains file", GainsFileError)
     if not isinstance(payload, dict):
         raise GainsFileError(f"gains file {path!r} must hold a JSON object")
     version = payload.get("schema_version", 1)

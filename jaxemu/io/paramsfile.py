@@ -12,12 +12,11 @@ limits f_min, f_max and the yaw-torque limit n_max (written as the strings "inf"
 """
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 
-from ..core.jsonio import json_number, write_json_atomic
+from ..core.jsonio import read_json, json_number, write_json_atomic
 from ..core.params import FIELDS, MAY_BE_INFINITE, Params, validate_params
 
 __all__ = ["ParamsFileError", "load_params_file", "write_params_file", "params_to_json",
@@ -56,14 +55,7 @@ def write_params_file(path: str, params: Params, **extra) -> dict:
 def load_params_file(path: str) -> dict:
     """Read and validate; returns the payload with "params" as a `Params` (and "std",
     "free", "correlation" checked for shape and finiteness when present)."""
-    try:
-        with open(path) as f:
-            payload = json.load(f)
-    except OSError as e:
-        raise ParamsFileError(f"cannot read params file {path!r}: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        raise ParamsFileError(f"params file {path!r} is not valid JSON: {e.msg} "
-                              f"(line {e.lineno})") from None
+    payload = read_json(path, "params file", ParamsFileError)
     if not isinstance(payload, dict) or not isinstance(payload.get("params"), dict):
         raise ParamsFileError(f"params file {path!r} needs a 'params' object")
     raw = payload["params"]
