@@ -27,7 +27,17 @@ from .plants.spacecraft3d import (SpacecraftState3D, SpacecraftOutput3D, Spacecr
 from .plants.helicopter3d import (HelicopterState3D, Sticks3D, Wind3D, HelicopterInput3D,
                          Helicopter3D, helicopter3d_dynamics, helicopter3d_init,
                          helicopter3d_step)
-from .control.trajectory3d import Trajectory3D, landing_trajectory_3d, PitchSample, YawSample
+from .control.trajectory3d import (Trajectory3D, HeldTrajectory3D, landing_trajectory_3d,
+                                   PitchSample, YawSample)
+from .emulation.laws3d import (Gains3D, LawInput3D, PaperLaw3D, LiteralLaw3D, FeedbackLaw3D,
+                               LAWS3D, register_law_3d, default_gains_3d, make_law_3d)
+from .emulation.inversion3d import reference_sticks_3d, field_reference_sticks_3d
+from .emulation.layer3d import EmulationLayer3D, LayerInput3D
+from .plants.pair3d import SpatialPair
+from .engine.loop3d import SpatialLoop
+from .engine.metrics3d import TrackingErrors3D
+from .engine.observers3d import Rollout3D, SaveRollout3D, SaveMetrics3D
+from .engine.simulation3d import landing_loop_3d
 from .control.controller import (TrajectoryController, FunctionController, trajectory_controller,
                          as_controller, closed_loop_field, LoopPoint)
 from .plants.disturbance import NoDisturbance, GustsAndNoise, DisturbanceSample, PlantDrift
@@ -47,6 +57,12 @@ from .scenarios.divert import (DivertLanding, divert_landing, divert_feasible, D
                      sample_diverts, landing_report, read_scenarios, V_ENV, divert_refusal,
                      within_envelope, check_diverts)
 from .control.guidance import DivertGuidance
+from .scenarios.divert3d import (DivertLanding3D, divert_landing_3d, divert3d_feasible,
+                                 divert3d_refusal, check_diverts_3d, DivertRanges3D,
+                                 sample_diverts_3d, divert3d_grid, LandingReport3D,
+                                 landing_report_3d, read_scenarios_3d)
+from .control.guidance3d import DivertGuidance3D, GuidanceState3D
+from .emulation.inversion3d import position_reference_sticks_3d
 from .core.options import TRACKS, LateralGains, DEFAULT_LATERAL
 from .analysis.linear import LinearModel, linearize
 from .analysis.stability import loop_margins
@@ -124,6 +140,27 @@ __all__ = [
     "landing_trajectory_3d",
     "PitchSample",
     "YawSample",
+    "HeldTrajectory3D",
+    "Gains3D",
+    "LawInput3D",
+    "PaperLaw3D",
+    "LiteralLaw3D",
+    "FeedbackLaw3D",
+    "LAWS3D",
+    "register_law_3d",
+    "default_gains_3d",
+    "make_law_3d",
+    "reference_sticks_3d",
+    "field_reference_sticks_3d",
+    "EmulationLayer3D",
+    "LayerInput3D",
+    "SpatialPair",
+    "SpatialLoop",
+    "TrackingErrors3D",
+    "Rollout3D",
+    "SaveRollout3D",
+    "SaveMetrics3D",
+    "landing_loop_3d",
     "TrajectoryController",
     "FunctionController",
     "trajectory_controller",
@@ -157,6 +194,7 @@ __all__ = [
     "spacecraft_reference_sticks",
     "EmulationLayer",
     "LayerInput",
+    "LearnedFeedforward",
     "TrackingErrors",
     "Status",
     "status_name",
@@ -194,6 +232,20 @@ __all__ = [
     "landing_report",
     "read_scenarios",
     "DivertGuidance",
+    "DivertLanding3D",
+    "divert_landing_3d",
+    "divert3d_feasible",
+    "divert3d_refusal",
+    "check_diverts_3d",
+    "DivertRanges3D",
+    "sample_diverts_3d",
+    "divert3d_grid",
+    "LandingReport3D",
+    "landing_report_3d",
+    "read_scenarios_3d",
+    "DivertGuidance3D",
+    "GuidanceState3D",
+    "position_reference_sticks_3d",
     "TRACKS",
     "LateralGains",
     "DEFAULT_LATERAL",
@@ -212,3 +264,11 @@ __all__ = [
 ]
 
 __version__ = "0.2.0"
+
+
+def __getattr__(name):
+    """`LearnedFeedforward`, imported on first use (equinox loads only then)."""
+    if name == "LearnedFeedforward":
+        from .emulation.learned import LearnedFeedforward
+        return LearnedFeedforward
+    raise AttributeError(f"module 'jaxemu' has no attribute {name!r}")

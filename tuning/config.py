@@ -13,6 +13,7 @@ from jaxemu.analysis.requirements import MarginRequirements
 
 from .batches import default_ranges
 from .kinds import KINDS, scenario_kind
+from .learned import check_learned_config
 from .loss import LossConfig
 
 __all__ = ["TuneConfig", "PROTOCOLS", "SCENARIOS"]
@@ -41,7 +42,10 @@ class TuneConfig:
     model: a params file's content (docs/model.md section 12: "params", and "free", "std", "correlation" of an
     identification), the plants and the emulator's model (default: paper_params()); spread:
     "uniform" (ScenarioDist's relative spreads) or "identified" (plants drawn from the model's
-    identified covariance) for --robust.
+    identified covariance) for --robust. learned: None, or "mlp": a learned feed-forward
+    (docs/learned.md) of `learned_depth` hidden layers of `learned_width` units trained with
+    the gains through the same loss, its own Adam step size `learned_lr`; freeze_gains: train
+    the network alone (the gains, lateral gains and adaptation numbers stay at their start).
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -63,6 +67,11 @@ class TuneConfig:
     divert_ranges: DivertRanges | None = None
     model: dict | None = None
     spread: str = "uniform"
+    learned: str | None = None
+    learned_width: int = 32
+    learned_depth: int = 2
+    learned_lr: float = 1e-3
+    freeze_gains: bool = False
 
     def __post_init__(self):
         if self.robust not in (None, "mean", "cvar"):
@@ -115,6 +124,7 @@ class TuneConfig:
         if self.spread == "identified" and not (self.model and self.model.get("std")):
             raise ValueError("--spread identified needs --params FILE with an identified "
                              "spread (std, correlation)")
+        check_learned_config(self)
         object.__setattr__(self, "options", options_diff(check_options(dict(self.options))))
 
     @property

@@ -3,7 +3,7 @@
     python -m tuning.evaluate FILE [--cases CSV | --scenarios CSV] [--json OUT]
                               [--save-rollouts NPZ] [--params P.json] [--float64]
 
-FILE's mode and options are honoured. --cases: trajectories, columns z0,phi0,tf (one a row);
+FILE's mode and options are honoured (a learned feed-forward's "learned" among them). --cases: trajectories, columns z0,phi0,tf (one a row);
 --scenarios: divert landings (docs/model.md section 11), columns z0,tf,y1,t_div (optional phi0). Default: the
 held-out set of FILE's training scenario (cell centres, never a training point). A bad row
 exits 2 naming it and writes nothing. The JSON holds one "cases" entry per row (errors,
@@ -28,6 +28,7 @@ from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
 from jaxemu.core.options import OPTIONS
+from jaxemu.emulation.learned import as_learned, describe_options
 
 from .batches import default_ranges, read_cases
 from .kinds import kind_of, scenario_kind
@@ -55,7 +56,7 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
     landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
     scenario columns."""
     params = je.paper_params() if params is None else params
-    opts = {**OPTIONS, **options}
+    opts = _opts(options)
     n = je.n_steps_for(cases.tf, opts["dt"])
     landing = scenario_type(cases).landing
 
@@ -83,7 +84,7 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
     """NPZ_KEYS arrays of shape (cases, samples): states n + 1 samples, inputs n, each case
     its own round(tf/dt) steps, padded at the end with NaN."""
     params = je.paper_params() if params is None else params
-    opts = {**OPTIONS, **options}
+    opts = _opts(options)
     dt = opts["dt"]
     cols = _columns(cases)
     own = np.round(cols["tf"] / dt).astype(int)
@@ -107,6 +108,15 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
     for k in ("f1", "f2", "delta_coll", "delta_roll"):
         out[k] = out[k][:, :n]
     return out
+
+
+def _opts(options: dict) -> dict:
+    """simulate's keywords of a gains file's options, defaults filled in, a learned
+    feed-forward as its network (built once)."""
+    opts = {**OPTIONS, **options}
+    if opts.get("learned") is not None:
+        opts["learned"] = as_learned(opts["learned"])
+    return opts
 
 
 def _num(x):
@@ -163,7 +173,8 @@ def main(argv=None) -> int:
         return 2
     res = evaluate_cases(gf["gains"], cases, mode=gf["mode"], options=options, params=params)
     summ = summarise(res)
-    print(f"{args.file}: mode {gf['mode']}, options {options or '{}'}, {summ['n']} cases")
+    print(f"{args.file}: mode {gf['mode']}, options {describe_options(options) or '{}'}, "
+          f"{summ['n']} cases")
     print("  max|e_z| {max_ez:.4g} m   rms e_z {rms_ez:.4g} m   max|e_phi| {max_ephi:.4g} rad"
           "   rms e_phi {rms_ephi:.4g} rad   max|e_y| {max_ey:.4g} m   diverged {diverged}"
           .format(**summ) + _excluded(summ))
@@ -218,7 +229,8 @@ def _inputs(args):
     need = scenario_type(cases).required_reference
     if need is not None and options.get("reference", OPTIONS["reference"]) != need:
         raise ValueError(f"{args.file} was not made for {kind_of(cases).name} scenarios: "
-                         f"they need reference={need!r} (its options: {options})")
+                         f"they need reference={need!r} (its options: "
+                         f"{describe_options(options)})")
     return gf, params, cases, options
 
 if __name__ == "__main__":

@@ -22,9 +22,10 @@ from jaxemu.analysis.requirements import margin_penalty
 
 from .config import TuneConfig
 from .loss import batch_loss, merged_numeric
+from .learned import split_learned, start_network
 from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvature_scales,
-                    from_theta, guarded_step, hessian_diagonal, make_optimizer, step_size,
-                    to_theta)
+                    from_params, guarded_step, hessian_diagonal, make_optimizer, step_size,
+                    to_theta, with_learned)
 
 __all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree"]
 
@@ -118,18 +119,18 @@ def _loss(tree, batch, params, controller, *, mode, n_steps, options, loss, batc
     value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
                             options=dict(options), model=model, params_batched=batched,
                             controller=controller, numeric=numeric)
-    if margins is not None:
+    if margins is not None:        # the PID's loops: a learned feed-forward is outside them
         nominal = model if batched else plant
-        opts = dict(options)
+        opts, loops = dict(options), split_learned(numeric)[0]
         value = value + margin_weight * margin_penalty(
             gains, nominal, margins, dt=opts.get("dt", je.OPTIONS["dt"]),
-            height_scales=height_scales, options={**opts, **merged_numeric(opts, numeric)})
+            height_scales=height_scales, options={**opts, **merged_numeric(opts, loops)})
     return value, jnp.any(aux.diverged)
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
 def _value_and_grad(theta, scales, batch, params, controller, **static):
-    f = lambda th: _loss(from_theta(th, scales), batch, params, controller, **static)
+    f = lambda th: _loss(from_params(th, scales), batch, params, controller, **static)
     return jax.value_and_grad(f, has_aux=True)(theta)
 
 
@@ -228,8 +229,8 @@ class _Stop:
 
 def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, best_loss,
              best_theta, stage1_theta, done):
-    gains, numeric = split_tree(from_theta(best_theta, scales))
-    numeric = merged_numeric(cfg.options, numeric)
+    gains, numeric = split_tree(from_params(best_theta, scales))
+    numeric, net = split_learned(merged_numeric(cfg.options, numeric))
     as_dict = lambda v: v._asdict() if hasattr(v, "_asdict") else v
     options = {**cfg.options, **{k: {f: float(x) for f, x in as_dict(v).items()}
                                  for k, v in numeric.items()}}
@@ -237,6 +238,8 @@ def _payload(cfg, scales, state: GuardState, *, step, stage, rejected, history, 
         from jaxemu.emulation.adaptation import as_adapt_gains
         options["adapt_gains"] = {f: float(x) for f, x in
                                   as_adapt_gains(options["adapt_gains"])._asdict().items()}
+    if net is not None:                   # the trained feed-forward, in its JSON form
+        options["learned"] = net.to_json()
     ckpt = {"step": step, "stage": stage, "done": done, "theta": encode_tree(state.theta),
             "opt_state": encode_tree(state.opt_state), "loss": float(state.loss),
             "grad": encode_tree(state.grad), "best_loss": best_loss,
@@ -287,13 +290,20 @@ def _scales(cfg, prev, out, start, train, params, controller, treedef):
     return _adaptation_scales(start, scales)
 
 
+def _optimizers(cfg, stages, start, net):
+    """One optimiser per stage; with a network, its weights get their own chain (`optim`)."""
+    return [make_optimizer(cfg.lr, cfg.steps, cfg.clip, mask, learned_lr=cfg.learned_lr,
+                           learned=None if net is None else (start, net),
+                           freeze_gains=cfg.freeze_gains) for _, _, mask, _ in stages]
+
+
 def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params, controller):
     params = cfg.params() if params is None else je.validate_params(params)
-    start = start_tree(cfg)
+    start, net0 = start_tree(cfg), start_network(cfg, params)
     treedef = jax.tree_util.tree_structure(start)
     train = training_batch(cfg)
     stages = _stages(cfg, train)
-    opts = [make_optimizer(cfg.lr, cfg.steps, cfg.clip, mask) for _, _, mask, _ in stages]
+    opts = _optimizers(cfg, stages, start, net0)
     prev = read_gains_file(out) if resume else None
     scales = _scales(cfg, prev, out, start, train, params, controller, treedef)
     if cfg.robust:
@@ -312,7 +322,7 @@ def _tune(cfg, out, *, resume, progress, stop_after, wrap_value_and_grad, params
                              f"diverged rollout (mode {cfg.mode!r})")
         return GuardState(theta, opts[s].init(theta), loss, grad)
 
-    theta0 = to_theta(start, scales)
+    theta0 = with_learned(to_theta(start, scales), net0)
     if prev is not None:
         if TuneConfig.from_dict(prev["config"]) != cfg:
             raise ValueError(f"--resume: {out} was written by a different configuration")

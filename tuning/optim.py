@@ -9,6 +9,11 @@ themselves are a poor scale: in `paper` mode k_roll = 1 while its scale is 2e-3,
 mode's gains span ~1e-5..1e2. Where the curvature is zero or not finite, a mode-specific
 typical size is used instead. Frozen gains (the paper protocol's stages) are labelled for
 `optax.multi_transform` and get zero updates.
+
+With a learned feed-forward (`--learned mlp`, docs/learned.md) the optimiser's parameters are
+{"theta": the scaled gains tree, "learned": the network} (`with_learned`): the weights are
+already normalised by the network's fixed scales and are not rescaled; they get their own Adam
+chain and step size (`learned_step_size`), and the gains may be frozen.
 """
 from __future__ import annotations
 
@@ -23,7 +28,8 @@ import jaxemu as je
 
 __all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta",
            "from_theta", "make_optimizer", "flat", "step_size", "scale_step_size", "GuardState",
-           "guarded_step", "PID_MASK", "D_MASK", "ALL_MASK", "all_finite"]
+           "guarded_step", "PID_MASK", "D_MASK", "ALL_MASK", "all_finite", "with_learned",
+           "from_params"]
 
 #: Typical size of each gain per mode, used where the curvature gives no scale.
 FALLBACK_SCALES = {
@@ -103,17 +109,53 @@ def from_theta(theta, scales):
                for i, t in enumerate(leaves)])
 
 
-def make_optimizer(lr: float, steps: int, clip: float,
-                   mask: je.Gains | None = None) -> optax.GradientTransformation:
-    """Adam with a cosine-decayed learning rate (to 5% at the end) and global-norm gradient
-    clipping; with `mask`, the gains marked False are frozen (`optax.multi_transform`). The
-    learning rate is `step_size` (injected, so the guard can lower it)."""
-    inner = optax.chain(
+def with_learned(theta, net):
+    """The optimiser's parameters: theta alone, or {"theta": theta, "learned": net}."""
+    return theta if net is None else {"theta": theta, "learned": net}
+
+
+def from_params(params, scales):
+    """The tuned tree of the optimiser's parameters: `from_theta` of the gains part, and with
+    a network {"gains": ..., other numbers..., "learned": net} (traceable)."""
+    if not (isinstance(params, dict) and "learned" in params and "theta" in params):
+        return from_theta(params, scales)
+    tree = from_theta(params["theta"], scales)
+    tree = {"gains": tree} if isinstance(tree, je.Gains) else dict(tree)
+    return {**tree, "learned": params["learned"]}
+
+
+def _scale_learned(learned_step_size):
+    return optax.scale(learned_step_size)
+
+
+def _adam(lr, steps, clip, name="step_size", fn=optax.scale):
+    return optax.chain(
         optax.clip_by_global_norm(clip),
         optax.scale_by_adam(),
         optax.scale_by_schedule(optax.cosine_decay_schedule(1.0, max(steps, 1), alpha=0.05)),
-        optax.inject_hyperparams(optax.scale)(step_size=-lr),
+        optax.inject_hyperparams(fn)(**{name: -lr}),
     )
+
+
+def make_optimizer(lr: float, steps: int, clip: float, mask: je.Gains | None = None, *,
+                   learned=None, learned_lr: float = 1e-3,
+                   freeze_gains: bool = False) -> optax.GradientTransformation:
+    """Adam with a cosine-decayed learning rate (to 5% at the end) and global-norm gradient
+    clipping; with `mask`, the gains marked False are frozen (`optax.multi_transform`). The
+    learning rate is `step_size` (injected, so the guard can lower it). With `learned` (the
+    parameters' structure `with_learned(theta, net)`: pass `(theta, net)`), the network's
+    weights get their own chain of the same kind, clipped on their own, with learning rate
+    `learned_step_size` = learned_lr; `freeze_gains` gives the gains zero updates."""
+    inner = _adam(lr, steps, clip)
+    if learned is not None:
+        theta, net = learned
+        tm = jax.tree_util.tree_map
+        labels = {"theta": tm(lambda _: "freeze" if freeze_gains else "train", theta),
+                  "learned": tm(lambda _: "learned", net)}
+        return optax.multi_transform(
+            {"train": inner, "freeze": optax.set_to_zero(),
+             "learned": _adam(learned_lr, steps, clip, "learned_step_size", _scale_learned)},
+            labels)
     if mask is None or all(jax.tree_util.tree_leaves(mask)):
         return inner
     labels = jax.tree_util.tree_map(lambda m: "train" if m else "freeze", mask)
@@ -121,13 +163,20 @@ def make_optimizer(lr: float, steps: int, clip: float,
 
 
 def step_size(opt_state) -> float:
-    return -float(optax.tree_utils.tree_get(opt_state, "step_size"))
+    """The gains' learning rate (the network's when the gains are frozen)."""
+    lr = optax.tree_utils.tree_get(opt_state, "step_size")
+    if lr is None:
+        lr = optax.tree_utils.tree_get(opt_state, "learned_step_size")
+    return -float(lr)
 
 
 def scale_step_size(opt_state, factor: float):
-    """The same optimiser state with its learning rate multiplied by `factor`."""
-    lr = optax.tree_utils.tree_get(opt_state, "step_size")
-    return optax.tree_utils.tree_set(opt_state, step_size=lr * factor)
+    """The same optimiser state with its learning rates multiplied by `factor`."""
+    for name in ("step_size", "learned_step_size"):
+        lr = optax.tree_utils.tree_get(opt_state, name)
+        if lr is not None:
+            opt_state = optax.tree_utils.tree_set(opt_state, **{name: lr * factor})
+    return opt_state
 
 
 class GuardState(NamedTuple):

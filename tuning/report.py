@@ -80,6 +80,7 @@ def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=
     from jaxemu.analysis.requirements import scaled_loop
     params = je.paper_params() if params is None else params
     options = cfg.options if options is None else options
+    options = {k: v for k, v in options.items() if k != "learned"}     # the PID's loops
     hover = margins_report(gains, params, cfg.dt, options=options)
     out = {"hover": to_json(hover)}
     ok = all(m["stable"] for m in hover.values())

@@ -109,6 +109,22 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="steps between checkpoints")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-report", action="store_true", help="skip the final table and PNGs")
+    return _learned_args(ap, d)
+
+
+def _learned_args(ap, d) -> argparse.ArgumentParser:
+    """The learned feed-forward's flags (docs/learned.md) added to `ap`."""
+    ap.add_argument("--learned", choices=("mlp",),
+                    help="also train a learned feed-forward on the reference sticks "
+                         "(docs/learned.md): a multilayer perceptron of spacecraft-side signals")
+    ap.add_argument("--learned-width", type=int, default=d(32),
+                    help="with --learned: units per hidden layer")
+    ap.add_argument("--learned-depth", type=int, default=d(2),
+                    help="with --learned: hidden layers")
+    ap.add_argument("--learned-lr", type=float, default=d(1e-3),
+                    help="with --learned: Adam learning rate of the network's weights")
+    ap.add_argument("--freeze-gains", action="store_true",
+                    help="with --learned: train the network alone, the gains held")
     return ap
 
 
@@ -142,7 +158,10 @@ def _config_from_args(a) -> TuneConfig:
                       seed=a.seed, checkpoint_every=a.checkpoint_every, robust=a.robust,
                       alpha=a.alpha, margins=margins if margins.any else None,
                       margin_weight=a.margin_weight, scenario=a.scenario,
-                      divert_ranges=divert_ranges, model=model, spread=a.spread)
+                      divert_ranges=divert_ranges, model=model, spread=a.spread,
+                      learned=a.learned, learned_width=a.learned_width,
+                      learned_depth=a.learned_depth, learned_lr=a.learned_lr,
+                      freeze_gains=a.freeze_gains)
 
 
 #: What each configuration flag sets, for the --resume comparison.
@@ -169,6 +188,9 @@ _FLAG_FIELDS = {
     "y1": lambda c: c.divert_ranges and c.divert_ranges.y1,
     "y_scale": lambda c: c.loss.y_scale, "spread": lambda c: c.spread,
     "params": lambda c: c.model and c.model["params"],
+    "learned": lambda c: c.learned, "learned_width": lambda c: c.learned_width,
+    "learned_depth": lambda c: c.learned_depth, "learned_lr": lambda c: c.learned_lr,
+    "freeze_gains": lambda c: c.freeze_gains,
 }
 
 
@@ -209,8 +231,12 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     robust = f", robust {cfg.robust}" + (f" alpha {cfg.alpha}" if cfg.robust == "cvar" else "")
+    robust = robust if cfg.robust else ""
+    if cfg.learned:
+        robust += (f", learned {cfg.learned} {cfg.learned_depth} x {cfg.learned_width} (lr "
+                   f"{cfg.learned_lr}{', gains frozen' if cfg.freeze_gains else ''})")
     print(f"tuning mode {cfg.mode!r}, protocol {cfg.protocol!r}, {cfg.steps} steps, batch "
-          f"{cfg.batch}{' (grid)' if cfg.grid else ''}{robust if cfg.robust else ''}, options "
+          f"{cfg.batch}{' (grid)' if cfg.grid else ''}{robust}, options "
           f"{cfg.options or '{}'} -> {a.out}", file=sys.stderr)
     try:
         payload = tune(cfg, a.out, resume=a.resume, progress=not a.no_progress)

@@ -9,7 +9,10 @@ Prints the table of both loops at hover; --json writes {"height": {...}, "roll":
 the helicopter linearised at every 10th step (--plot-time: margins against time). An unstable
 loop is reported as such with its closed-loop poles (exit 0). Margins apply to the
 `feedback` law only: the `paper` and `literal` PIDs act on spacecraft-side signals and close
-no loop through the helicopter (exit 2), as does a malformed file.
+no loop through the helicopter (exit 2), as does a malformed file. A file with a learned
+feed-forward (options "learned", docs/model.md section 15) is analysed as it is: the network
+reads only spacecraft-side signals, so the loops and their margins are the PID's (a line says
+so); --along flies the landing with it.
 """
 from __future__ import annotations
 
@@ -118,12 +121,18 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     dt = gf["options"].get("dt", 0.01)
-    report = margins_report(gf["gains"], params, dt, options=gf["options"])
+    loop_options = {k: v for k, v in gf["options"].items() if k != "learned"}
+    report = margins_report(gf["gains"], params, dt, options=loop_options)
     adapt = gf["options"].get("adapt", "none")
     print(f"{a.gains}: feedback loops at hover (dt = {dt} s)"
           + (f", with the {adapt!r} adaptation in the loop (converged at hover)"
              if adapt != "none" else ""))
     print(format_table(report))
+    if gf["options"].get("learned") is not None:
+        from ..emulation.learned import as_learned
+        print(f"learned feed-forward {as_learned(gf['options']['learned']).describe()}: the "
+              "loops above are the PID's; the network is a feed-forward outside them (it "
+              "reads no helicopter state), so it changes no margin")
     out = {**to_json(report)}
     if a.along:
         along = _along(gf, params, a.along)
@@ -193,7 +202,8 @@ def _composed_along(gf, params, rollout, dt, every: int = 10):
         rho = [0.0 if m["stable"] else 2.0 for m in ms]       # only < 1 or not is used
         return SimpleNamespace(**{k: np.array([float(m[k]) for m in ms]) for k in keys},
                                spectral_radius=np.array(rho))
-    g, o = gf["gains"], gf["options"]
+    g = gf["gains"]
+    o = {k: v for k, v in gf["options"].items() if k != "learned"}
     height = [margins_with_options(scaled_loop(g, "height", float(np.cos(p))), "height", params,
                                    options=o, dt=dt) for p in phi]
     roll = margins_with_options(g, "roll", params, options=o, dt=dt)

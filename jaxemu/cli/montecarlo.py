@@ -5,7 +5,8 @@
                                 [--campaign DIR [--coordinator HOST:PORT --num-processes P
                                  --process-id I | --distributed]]
 
-A gains file's mode and options (`simulate` keywords) are honoured. Bad arguments exit 2 and
+A gains file's mode and options (`simulate` keywords, a learned feed-forward's "learned"
+among them) are honoured. Bad arguments exit 2 and
 write nothing. With --campaign, the run is split into chunk files of --chunk scenarios in
 DIR (`jaxemu.montecarlo.campaign`): a rerun computes only the missing ones, and several
 processes (jax.distributed) share them; process 0 prints and writes the summary.
@@ -26,6 +27,7 @@ from ..core.jsonio import check_output_paths, png_path, write_json_atomic
 from ..core.params import mars_params, paper_params
 from ..scenarios.landing import ScenarioDist, mars_dist
 from ..montecarlo.runner import DIVERT_METRICS, METRICS, monte_carlo, worst
+from ..emulation.learned import describe_options
 
 
 def _params_json(params):
@@ -154,8 +156,8 @@ def _inputs(a) -> dict:
         raise ValueError("--drift-c-atm / --drift-sag need --drift")
     if a.adapt is not None:
         opts["adapt"] = a.adapt
-        from ..core.options import check_options
-        check_options(opts)
+        from ..io.gainsfile import check_file_options
+        check_file_options(opts)
     divert = None
     if a.scenario == "divert":
         from ..scenarios.divert import DivertRanges
@@ -221,14 +223,15 @@ def _run(a, *, gains, mode, opts, params, spread, dist, drift, divert):
 def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
     """The summary table, and the JSON and plot outputs."""
     s, info, campaign = res.summary, res.info, bool(a.campaign)
+    shown = describe_options(opts) or '{}'          # a network as its one-line summary
     if campaign:
-        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
+        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {shown}), "
               f"campaign {a.campaign}: {info['chunks']} chunks of {info['chunk']}, "
               f"{info['processes']} process(es); this process computed "
               f"{info['scenarios_this_process']} scenarios in "
               f"{info['seconds_this_process']:.2f} s")
     else:
-        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {opts or '{}'}), "
+        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {shown}), "
               f"{info['steps']} steps each, {info['devices']} device(s): "
               f"{info['seconds']:.2f} s (+{info['compile_seconds']:.1f} s compile), "
               f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")

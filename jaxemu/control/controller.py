@@ -110,7 +110,12 @@ def _state_rate(new, old, dt):
     return jax.tree_util.tree_map(rate, new, old)
 
 
-def closed_loop_field(controller, state, params: Params, dt: float | None = None):
+def _planar_rhs(x, thrust, params: Params):
+    return spacecraft_dynamics(x, clip_thrust(*thrust, params), params)
+
+
+def closed_loop_field(controller, state, params: Params, dt: float | None = None,
+                      rhs: Callable | None = None):
     """The spacecraft's closed-loop vector field, for `reference="spacecraft"`.
 
     With `dt=None`: F(x, t) = f(x, clip(controller.step(state, t, x)), params), the
@@ -118,16 +123,18 @@ def closed_loop_field(controller, state, params: Params, dt: float | None = None
     the controller's state moves too, at the rate its own update gives,
     ds/dt = (step(s, t, x).state - s) / dt (its real leaves; integer and boolean leaves are
     held). A controller state that discretises a continuous one (a filter, an integrator)
-    then enters the Lie derivatives as that continuous state does.
+    then enters the Lie derivatives as that continuous state does. `rhs(x, thrust, params)`
+    is the spacecraft's right-hand side with its thruster limits (default the planar one;
+    `spacecraft3d.clipped_rhs_3d` in three dimensions).
     """
+    rhs = _planar_rhs if rhs is None else rhs
     if dt is None:
         def field(x, t):
             _, thrust = controller.step(state, t, x, params)
-            return spacecraft_dynamics(x, clip_thrust(*thrust, params), params)
+            return rhs(x, thrust, params)
         return field
 
     def augmented(z: LoopPoint, t):
         new, thrust = controller.step(z.state, t, z.x, params)
-        return LoopPoint(spacecraft_dynamics(z.x, clip_thrust(*thrust, params), params),
-                         _state_rate(new, z.state, dt))
+        return LoopPoint(rhs(z.x, thrust, params), _state_rate(new, z.state, dt))
     return augmented

@@ -15,9 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.params import is_concrete
-from .trajectory import HeightSample, RollSample, Trajectory
+from .trajectory import HeightSample, HeldTrajectory, RollSample, Trajectory
 
-__all__ = ["Trajectory3D", "landing_trajectory_3d", "PitchSample", "YawSample"]
+__all__ = ["Trajectory3D", "HeldTrajectory3D", "landing_trajectory_3d", "PitchSample",
+           "YawSample", "paper_trial_3d", "TRIALS_3D"]
 
 
 class PitchSample(NamedTuple):
@@ -85,6 +86,42 @@ class Trajectory3D:
         return YawSample(z, z, z)
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class HeldTrajectory3D:
+    """A `Trajectory3D` held at its end after `t_hold` [s] (as the planar `HeldTrajectory`:
+    the padded steps past a trajectory's own round(tf/dt) steps in a batch of different tf)."""
+
+    traj: Trajectory3D
+    t_hold: Any
+
+    @property
+    def zf(self):
+        return self.traj.zf
+
+    def _held(self, angle0, anglef) -> HeldTrajectory:
+        t = self.traj
+        return HeldTrajectory(Trajectory(t.z0, angle0, t.tf, t.zf, anglef), self.t_hold)
+
+    def height(self, t) -> HeightSample:
+        return self._held(self.traj.phi0, self.traj.phif).height(t)
+
+    def roll(self, t) -> RollSample:
+        return self._held(self.traj.phi0, self.traj.phif).roll(t)
+
+    def pitch(self, t) -> PitchSample:
+        return PitchSample(*self._held(self.traj.pitch0, self.traj.pitchf).roll(t))
+
+    def yaw(self, t) -> YawSample:
+        z = 0.0 * self.roll(t).phi
+        return YawSample(z, z, z)
+
+    @classmethod
+    def for_steps(cls, traj: Trajectory3D, dt: float) -> "HeldTrajectory3D":
+        """Held after its own round(tf/dt) steps (half a step later, so t_n itself is not)."""
+        return cls(traj, (jnp.round(traj.tf / dt) + 0.5) * dt)
+
+
 def landing_trajectory_3d(z0, phi0, pitch0, tf, zf=0.0, phif=0.0, pitchf=0.0) -> Trajectory3D:
     """Build a `Trajectory3D` (docs/model.md section 14); arguments broadcast together.
 
@@ -115,3 +152,16 @@ def landing_trajectory_3d(z0, phi0, pitch0, tf, zf=0.0, phif=0.0, pitchf=0.0) ->
         return Trajectory3D(**args)
     return Trajectory3D(**{k: jnp.broadcast_to(jnp.asarray(v, dtype=jnp.result_type(float)),
                                                shape) for k, v in args.items()})
+
+
+#: The paper's two trials carried into 3-D (the project's choice, docs/3d.md): each trial's
+#: height and roll (TRIAL_1, TRIAL_2), with the nose pitched down by half the roll.
+TRIALS_3D = {1: (-150.0, float(np.pi / 10), float(-np.pi / 20), 10.0),
+             2: (-75.0, float(np.pi / 5), float(-np.pi / 10), 10.0)}
+
+
+def paper_trial_3d(i: int) -> Trajectory3D:
+    """Trial 1 or 2 in 3-D: (z0, phi0, pitch0, tf) of `TRIALS_3D`."""
+    if i not in TRIALS_3D:
+        raise ValueError(f"paper_trial_3d: trial must be 1 or 2, got {i!r}")
+    return landing_trajectory_3d(*TRIALS_3D[i])

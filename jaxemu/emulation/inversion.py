@@ -14,7 +14,8 @@ from ..core.options import check_inversion
 from ..core.params import Params
 
 __all__ = ["theta_reference", "reference_sticks", "field_reference_sticks",
-           "spacecraft_reference_sticks", "position_reference_sticks"]
+           "spacecraft_reference_sticks", "position_reference_sticks", "actuator_inverse",
+           "jvp_along", "lie_derivatives"]
 
 
 def _theta(dh, d2h, phi, model: Params, inversion: str):
@@ -26,7 +27,7 @@ def _theta(dh, d2h, phi, model: Params, inversion: str):
     return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
 
 
-def _coll(th, dth, d2th, model: Params):
+def actuator_inverse(th, dth, d2th, model: Params):
     """Eq. 7's actuator inverted: delta_collref = (theta'' + a1 theta' + a0 theta) / b0."""
     return (d2th + model.act_a1 * dth + model.act_a0 * th) / model.act_b0
 
@@ -62,7 +63,7 @@ def reference_sticks(traj, t, model: Params, inversion: str = "linear"):
     th, dth = jax.jvp(theta, (t,), (one,))
     _, d2th = jax.jvp(dtheta, (t,), (one,))
     rd = traj.roll(t)
-    return _coll(th, dth, d2th, model), _roll(rd.dphi, rd.d2phi, model)
+    return actuator_inverse(th, dth, d2th, model), _roll(rd.dphi, rd.d2phi, model)
 
 
 def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linear"):
@@ -83,22 +84,22 @@ def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linea
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
 
     dh = lambda z, s: sc(field(z, s)).h
-    d2h = lambda z, s: _jvp_along(dh, field, z, s)[1]
+    d2h = lambda z, s: jvp_along(dh, field, z, s)[1]
     theta = lambda z, s: _theta(dh(z, s), d2h(z, s), sc(z).phi, model, inversion)
-    th, dth, d2th = _lie_012(theta, x_s, t, field)
+    th, dth, d2th = lie_derivatives(theta, x_s, t, field)
     fx = sc(field(x_s, t))
-    return _coll(th, dth, d2th, model), _roll(fx.phi, fx.p, model)
+    return actuator_inverse(th, dth, d2th, model), _roll(fx.phi, fx.p, model)
 
 
-def _jvp_along(g, field, z, s):
+def jvp_along(g, field, z, s):
     """(g, d/dt g) of g(z(t), t) along the closed loop dz/dt = field(z, t) at (z, s)."""
     return jax.jvp(g, (z, s), (field(z, s), jnp.ones_like(s)))
 
 
-def _lie_012(g, z, s, field):
+def lie_derivatives(g, z, s, field):
     """g, its first and its second Lie derivative along `field` at (z, s), from one nested
     jvp (the primal outputs carry the lower orders: one trace instead of one per order)."""
-    (g0, g1), (_, g2) = _jvp_along(lambda z, s: _jvp_along(g, field, z, s), field, z, s)
+    (g0, g1), (_, g2) = jvp_along(lambda z, s: jvp_along(g, field, z, s), field, z, s)
     return g0, g1, g2
 
 
@@ -143,8 +144,8 @@ def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
 
     dh = lambda z, s: sc(field(z, s)).h
     dy = lambda z, s: sc(field(z, s)).y
-    d2h = lambda z, s: _jvp_along(dh, field, z, s)[1]
-    d2y = lambda z, s: _jvp_along(dy, field, z, s)[1]
+    d2h = lambda z, s: jvp_along(dh, field, z, s)[1]
+    d2y = lambda z, s: jvp_along(dy, field, z, s)[1]
 
     def phi_t(z, s):
         t_h = d2h(z, s) + model.g_h - model.z_w * dh(z, s)
@@ -156,6 +157,6 @@ def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
         gamma = model.m_h * (d2h(z, s) + model.g_h - model.z_w * dh(z, s)) / jnp.cos(phi_t(z, s))
         return 3.0 * gamma / (model.k_nl * model.c_atm**3) + 1.5 / model.c_atm
 
-    (th, ph), (dth, dph), (d2th, d2ph) = _lie_012(lambda z, s: (theta(z, s), phi_t(z, s)),
+    (th, ph), (dth, dph), (d2th, d2ph) = lie_derivatives(lambda z, s: (theta(z, s), phi_t(z, s)),
                                                   x_s, t, field)
-    return _coll(th, dth, d2th, model), _roll(dph, d2ph, model), ph
+    return actuator_inverse(th, dth, d2th, model), _roll(dph, d2ph, model), ph

@@ -164,7 +164,9 @@ def make_law(mode, gains: Gains | None):
     law object as it is (its own numbers; `gains` unused)."""
     if isinstance(mode, str):
         if not isinstance(gains, Gains):
-            raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}")
+            hint = (" (3-D gains: they fly a 3-D scenario, jaxemu.Trajectory3D)"
+                    if type(gains).__name__ == "Gains3D" else "")
+            raise TypeError(f"gains must be a jaxemu.Gains, got {type(gains).__name__}{hint}")
         check_finite(gains, "gains")
         return law_entry(mode).make(gains)
     return check_law(mode)

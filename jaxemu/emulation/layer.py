@@ -17,6 +17,12 @@ spacecraft's motion (`inversion.position_reference_sticks`) and the law's roll t
 thrust-vector roll phi_t plus the lateral PID's correction (`LateralGains` on e_y = y_s - y_h,
 its acceleration / g_h). With track_weight w, phi_t = w phi_pos + (1 - w) phi_s and the lateral
 correction is scaled by w: w = 0 is attitude tracking through the same path.
+
+learned (beyond the paper, section 15; `jaxemu.emulation.learned`): a `LearnedFeedforward`
+adds out_scale * mlp(features / in_scale) to the reference sticks after the inversion and
+before the adaptation's correction and the law's D/D1 terms; its features
+(`planar_features`) are the spacecraft side's only, with the reference sticks of the nominal
+`model` (before adaptation). None (the default) leaves the step as it was.
 """
 from __future__ import annotations
 
@@ -59,8 +65,9 @@ class LayerInput(NamedTuple):
 class EmulationLayer:
     """The stick `law` (a law object, `laws.make_law`), the emulator's `model` (a `Params`),
     the `desired` trajectory it inverts when `reference="desired"` (a `Trajectory` /
-    `HeldTrajectory`; None for "spacecraft"), the `inversion`, stick `saturate` and the step
-    `dt` [s]."""
+    `HeldTrajectory`; None for "spacecraft"; with `learned`, the scenario's desired trajectory
+    if it has one: a feature), the `inversion`, stick `saturate`, the step `dt` [s], and the
+    `learned` feed-forward (a `LearnedFeedforward`, None: none)."""
 
     law: Any
     model: Params
@@ -68,6 +75,7 @@ class EmulationLayer:
     track_weight: Any = 1.0
     lateral: LateralGains = DEFAULT_LATERAL
     adapt_gains: AdaptGains = DEFAULT_ADAPT
+    learned: Any = None
     inversion: str = static("linear")
     reference: str = static("desired")
     track: str = static("attitude")
@@ -89,6 +97,9 @@ class EmulationLayer:
         validate_params(self.model, "model")
         if self.reference == "desired" and self.desired is None:
             raise ValueError('reference="desired" needs a desired trajectory to invert')
+        if self.learned is not None:            # equinox only when a network is used
+            from .learned import PLANAR_LEARNED, check_learned
+            check_learned(self.learned, **PLANAR_LEARNED)
         return self
 
     def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> LayerState:
@@ -104,6 +115,25 @@ class EmulationLayer:
             point = inp.x_s if inp.point is None else inp.point
             return field_reference_sticks(point, inp.t, inp.field, model, self.inversion)
         return reference_sticks(self.desired, inp.t, model, self.inversion)
+
+    def learned_sticks(self, state: LayerState, inp: LayerInput, coll_ref, roll_ref,
+                       model: Params):
+        """The reference sticks plus the learned correction (section 15). Its features take
+        the reference sticks of the nominal model: those given, unless an adaptation has
+        replaced the model (then inverted again with `self.model`)."""
+        from .learned import planar_features
+        nominal = (coll_ref, roll_ref)
+        if model is not self.model:
+            if self.track == "position":
+                point = inp.x_s if inp.point is None else inp.point
+                nominal = position_reference_sticks(point, inp.t, inp.field, self.model,
+                                                    self.track_weight)[:2]
+            else:
+                nominal = self.reference_sticks(inp)
+        feats = planar_features(inp.t, inp.x_s, inp.f1, inp.f2, *nominal, state.emulator,
+                                self.desired)
+        corr = self.learned(feats)
+        return coll_ref + corr[..., 0], roll_ref + corr[..., 1]
 
     def step(self, state: LayerState, inp: LayerInput, params: Params):
         d2z = spacecraft_acceleration_z(inp.x_s, inp.f1, inp.f2, params)       # Eq. 15
@@ -122,6 +152,8 @@ class EmulationLayer:
             target = phi_t + self.track_weight * lat / model.g_h
         else:
             coll_ref, roll_ref = self.reference_sticks(inp, model)
+        if self.learned is not None:
+            coll_ref, roll_ref = self.learned_sticks(state, inp, coll_ref, roll_ref, model)
         if self.adapt != "none":
             coll_ref, roll_ref = coll_ref + corr[0], roll_ref + corr[1]
         s_coll, s_roll = law_scalings(self.law, model)

@@ -30,7 +30,7 @@ from ..core.params import Params
 from ..plants.spacecraft import SpacecraftState
 from ..emulation.layer import EmulationLayer, LayerInput
 
-__all__ = ["ClosedLoop", "LoopState", "rollout", "segmented_scan"]
+__all__ = ["ClosedLoop", "LoopBase", "LoopState", "rollout", "segmented_scan"]
 
 
 class LoopState(NamedTuple):
@@ -42,8 +42,33 @@ class LoopState(NamedTuple):
     disturbance: Any = ()  # the disturbance's
 
 
+class LoopBase:
+    """What the loops of every plant pair share (`ClosedLoop`, the 3-D `SpatialLoop`): the
+    initial state of every component, the step times and the validity masks. Fields used:
+    controller, stick_law, x_s0, n_own, disturbance, dh0, dphi0, plants, dt."""
+
+    def init(self, params: Params, key=None) -> "LoopState":
+        x_s = self.x_s0
+        x_h = self.plants.init_helicopter(x_s, self.dh0, self.dphi0, params)
+        dist = self.disturbance.init(key, params) if self.disturbance.needs_key else ()
+        return LoopState(x_s, x_h, self.stick_law.init(x_s, x_h, params),
+                         self.controller.init(x_s, params), dist)
+
+    def times(self, k):
+        """t_k = k dt [s] (docs/model.md section 6)."""
+        return jnp.asarray(k).astype(jnp.result_type(float)) * self.dt
+
+    def valid_state(self, k):
+        """State sample k belongs to the landing: k <= round(tf/dt)."""
+        return k <= self.n_own
+
+    def valid_input(self, k):
+        """Input step k acts over [t_k, t_k+1] inside the landing: k + 1 <= round(tf/dt)."""
+        return k + 1 <= self.n_own
+
+
 @component
-class ClosedLoop:
+class ClosedLoop(LoopBase):
     """One landing: the components and the initial condition.
 
     controller: a controller object (`jaxemu.control.controller`); stick_law: `EmulationLayer`;
@@ -65,25 +90,6 @@ class ClosedLoop:
     dphi0: Any = 0.0
     plants: Any = PlanarPair()
     dt: float = static(0.01)
-
-    def init(self, params: Params, key=None) -> LoopState:
-        x_s = self.x_s0
-        x_h = self.plants.init_helicopter(x_s, self.dh0, self.dphi0, params)
-        dist = self.disturbance.init(key, params) if self.disturbance.needs_key else ()
-        return LoopState(x_s, x_h, self.stick_law.init(x_s, x_h, params),
-                         self.controller.init(x_s, params), dist)
-
-    def times(self, k):
-        """t_k = k dt [s] (docs/model.md section 6)."""
-        return jnp.asarray(k).astype(jnp.result_type(float)) * self.dt
-
-    def valid_state(self, k):
-        """State sample k belongs to the landing: k <= round(tf/dt)."""
-        return k <= self.n_own
-
-    def valid_input(self, k):
-        """Input step k acts over [t_k, t_k+1] inside the landing: k + 1 <= round(tf/dt)."""
-        return k + 1 <= self.n_own
 
     def desired_at(self, t, x_s):
         """(h_d, phi_d) at t; the spacecraft's own (h, phi) when there is no desired one."""
@@ -110,6 +116,16 @@ class ClosedLoop:
         rec = StepRecord(k, t, x_s, x_h, f1, f2, out, h_d, phi_d, self.valid_state(k),
                          self.valid_input(k))
         return LoopState(x_s1, x_h1, e_state, c_state, d_state), rec
+
+    def step_code(self, rec: StepRecord):
+        """The failure check of step k (`metrics.step_status`): states, thrusts, sticks."""
+        eo = rec.sticks
+        return step_status(rec.x_s, rec.x_h, rec.valid,
+                           (rec.f1, rec.f2, eo.coll, eo.roll, eo.excess), rec.valid_input,
+                           eo.estimate_bound)
+
+    def final_code(self, final: FinalSample):
+        return step_status(final.x_s, final.x_h, final.valid)
 
     def final(self, state: LoopState, n: int) -> FinalSample:
         t = self.times(n)
@@ -151,10 +167,7 @@ def rollout(loop: ClosedLoop, params: Params, n: int, *, key=None, observer=None
     def one(carry):
         state, status, acc, k = carry
         state1, rec = loop.step(state, k, params)
-        eo = rec.sticks
-        code = step_status(rec.x_s, rec.x_h, rec.valid,
-                           (rec.f1, rec.f2, eo.coll, eo.roll, eo.excess), rec.valid_input,
-                           eo.estimate_bound)
+        code = loop.step_code(rec)
         return (state1, status_update(status, code, k), observer.update(acc, rec), k + 1), rec
 
     def quiet(c, length):
@@ -179,5 +192,5 @@ def rollout(loop: ClosedLoop, params: Params, n: int, *, key=None, observer=None
                                     observer.emit(rec))
     last, status, acc, _ = carry
     final = loop.final(last, n)
-    status = status_update(status, step_status(final.x_s, final.x_h, final.valid), n)
+    status = status_update(status, loop.final_code(final), n)
     return observer.finish(acc, ys, final, status, n, loop)

@@ -27,7 +27,7 @@ __all__ = ["TrackingErrors", "Status", "DIVERGE_POSITION", "DIVERGE_ROLL", "stat
            "failed",
            "state_terms", "step_status", "StatusAcc", "status_init", "status_update",
            "MetricsAcc", "metrics_init", "accumulate_state", "accumulate_input",
-           "metrics_finish", "tracking_errors"]
+           "metrics_finish", "tracking_errors", "register_errors"]
 
 #: A rollout fails when |z| or |y| of either craft exceeds DIVERGE_POSITION [m], or |phi|
 #: exceeds DIVERGE_ROLL [rad] (thrust pointing sideways or down: the emulation has failed).
@@ -189,10 +189,22 @@ def metrics_finish(acc: MetricsAcc, status: StatusAcc) -> TrackingErrors:
         status.code, status.first, failed(status.code))
 
 
+#: Rollout types of other plant pairs and their metrics (`register_errors`).
+ERRORS_OF: dict = {}
+
+
+def register_errors(rollout_type: type, fn) -> None:
+    """`tracking_errors` of a `rollout_type` (e.g. the 3-D `Rollout3D`) is `fn(rollout)`."""
+    ERRORS_OF[rollout_type] = fn
+
+
 def tracking_errors(rollout) -> TrackingErrors:
     """`TrackingErrors` of a stored `Rollout` (batched too: the last axis is time), with the
     same terms and masks as the in-scan metrics. Status and first failing step are the
-    rollout's own (checked in the scan)."""
+    rollout's own (checked in the scan). Another pair's rollout type gets its registered
+    metrics (`register_errors`: a `Rollout3D` its `TrackingErrors3D`)."""
+    if type(rollout) in ERRORS_OF:
+        return ERRORS_OF[type(rollout)](rollout)
     r = rollout
     m, mi = r.valid, r.valid_input
     terms = state_terms(r.spacecraft, r.helicopter, -r.z_d)

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-__all__ = ["ScenarioParts", "register_scenario", "scenario_type", "SCENARIO_TYPES"]
+__all__ = ["ScenarioParts", "register_scenario", "scenario_type", "SCENARIO_TYPES",
+           "scenario_dims", "register_simulator", "simulator_for"]
 
 
 class ScenarioParts(NamedTuple):
@@ -47,3 +48,24 @@ def scenario_type(scenario):
     names = ", ".join(c.__name__ for c in SCENARIO_TYPES)
     raise TypeError(f"traj must be a registered scenario ({names}), got "
                     f"{type(scenario).__name__}")
+
+
+def scenario_dims(scenario) -> int:
+    """The dimension of a scenario's plants: its adapter's `dims` (2 when it has none)."""
+    return int(getattr(scenario_type(scenario), "dims", 2))
+
+
+#: `simulate` of other dimensions than the plane, by dimension (`register_simulator`).
+SIMULATORS: dict[int, Any] = {}
+
+
+def register_simulator(dims: int, fn) -> None:
+    """`jaxemu.simulate` on a scenario of dimension `dims` calls `fn(traj, gains, params,
+    **keywords)` (the 3-D engine registers itself so)."""
+    SIMULATORS[int(dims)] = fn
+
+
+def simulator_for(dims: int):
+    if dims not in SIMULATORS:
+        raise TypeError(f"no simulator registered for {dims}-D scenarios")
+    return SIMULATORS[dims]

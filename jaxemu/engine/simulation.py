@@ -28,10 +28,11 @@ from ..plants.spacecraft import Spacecraft
 from .loop import ClosedLoop, rollout
 from .metrics import TrackingErrors, tracking_errors
 from .observers import Rollout, SaveMetrics, check_observer
-from .scenario import scenario_type
+from .scenario import scenario_dims, scenario_type, simulator_for
 
 __all__ = ["simulate", "streaming_errors", "tracking_errors", "n_steps_for", "landing_loop",
-           "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance", "simulate_options"]
+           "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance", "simulate_options",
+           "run_steps", "run_batched", "checked_learned"]
 
 #: The metrics-only result (the name of `streaming_errors`' result before the engine).
 StreamedErrors = TrackingErrors
@@ -44,17 +45,19 @@ def n_steps_for(tf, dt: float) -> int:
 
 def landing_loop(traj, law, params: Params, options: Options = Options(), *,
                  model: Params | None = None, controller=None, disturbance=None, dh0=0.0,
-                 dphi0=0.0) -> ClosedLoop:
+                 dphi0=0.0, learned=None) -> ClosedLoop:
     """The `ClosedLoop` of one scenario (traceable; no checks): its type's parts (initial
     state, desired trajectory, default controller unless `controller` replaces it), the
-    stick `law` (a law object, `make_law`) in the emulation layer with `options`, both plants
-    at rest (the helicopter offset by dh0 [m], dphi0 [rad])."""
+    stick `law` (a law object, `make_law`) in the emulation layer with `options` and the
+    `learned` feed-forward (a checked `LearnedFeedforward` or None), both plants at rest (the
+    helicopter offset by dh0 [m], dphi0 [rad])."""
     model = params if model is None else model
     o, dt = options, options.dt
     parts = scenario_type(traj).parts(traj, params, dt)
-    layer = EmulationLayer(law, model, parts.desired if o.reference == "desired" else None,
+    keep = o.reference == "desired" or learned is not None    # learned: a feature
+    layer = EmulationLayer(law, model, parts.desired if keep else None,
                            track_weight=o.track_weight, lateral=o.lateral_gains,
-                           adapt_gains=o.adapt_gains, inversion=o.inversion,
+                           adapt_gains=o.adapt_gains, learned=learned, inversion=o.inversion,
                            reference=o.reference, track=o.track, adapt=o.adapt,
                            saturate=o.saturate, dt=dt)
     ctrl = parts.controller if controller is None else controller
@@ -64,10 +67,20 @@ def landing_loop(traj, law, params: Params, options: Options = Options(), *,
                       plants=PlanarPair(Spacecraft(dt), Helicopter(dt)), dt=dt)
 
 
-def _simulate_one(traj, law, params, model, controller, disturbance, key, options, *, n,
-                  observer, checkpoint):
+def checked_learned(learned, elide: bool = False):
+    """None, or the checked planar network of a `LearnedFeedforward` or its JSON dict
+    (`jaxemu.emulation.learned.planar_learned`, imported only then: equinox loads when a
+    network is used)."""
+    if learned is None:
+        return None
+    from ..emulation.learned import planar_learned
+    return planar_learned(learned, elide)
+
+
+def _simulate_one(traj, law, params, model, controller, disturbance, key, options, learned,
+                  *, n, observer, checkpoint):
     loop = landing_loop(traj, law, params, options, model=model, controller=controller,
-                        disturbance=disturbance)
+                        disturbance=disturbance, learned=learned)
     return rollout(loop, params, n, key=key, observer=observer, checkpoint=checkpoint)
 
 
@@ -98,7 +111,8 @@ def simulate_options(traj, mode="paper", **kw) -> Options:
     return options
 
 
-def _steps(traj, n_steps, dt: float) -> int:
+def run_steps(traj, n_steps, dt: float) -> int:
+    """The number of steps of a call: `n_steps`, else round(tf/dt) of a concrete tf."""
     if n_steps is not None:
         return int(n_steps)
     if not is_concrete(traj.tf):
@@ -118,7 +132,7 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
              track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
              lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
              adapt_gains=OPTIONS["adapt_gains"], disturbance=None, key=None,
-             observer=None):
+             observer=None, learned=None):
     """Fly the closed loop along `traj` (docs/model.md sections 2-7) and return the `Rollout`.
 
     Args:
@@ -153,8 +167,25 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         uses `fold_in(key, i)` for trajectory i of the flattened batch).
       observer: `SaveRollout()` (default), `SaveMetrics()` (`TrackingErrors` only, memory
         independent of the horizon) or `SaveEvery(k)`.
+      learned: a learned feed-forward on the reference sticks (docs/model.md section 15,
+        docs/learned.md): a `jaxemu.LearnedFeedforward` or its JSON dict (a gains file's
+        options["learned"]); None: none. An untrained one (last layer exactly zero, a
+        concrete network) is dropped before compiling (`learned.elide_untrained`).
+        Planar only: a 3-D scenario with one is refused.
     Returns the observer's result; `status` and `first_failure` report a failed rollout.
+    A 3-D scenario (`Trajectory3D`, docs/model.md section 14) takes `Gains3D` and returns a
+    `Rollout3D` (`jaxemu.engine.simulation3d`).
     """
+    dims = scenario_dims(traj)
+    if dims != 2 and learned is not None:
+        raise NotImplementedError("learned= is planar only so far (3-D: docs/learned.md)")
+    if dims != 2:
+        return simulator_for(dims)(
+            traj, gains, params, dt=dt, mode=mode, saturate=saturate, inversion=inversion,
+            controller=controller, model=model, n_steps=n_steps, checkpoint=checkpoint,
+            reference=reference, track=track, track_weight=track_weight,
+            lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains,
+            disturbance=disturbance, key=key, observer=observer)
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
                                reference=reference, track=track, track_weight=track_weight,
                                lateral_gains=lateral_gains, adapt=adapt,
@@ -163,17 +194,32 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
     if options.track == "position" and not law_closes_loop(law):
         raise ValueError('track="position" closes its loop on the helicopter: it needs mode='
                          '"feedback" (or a law that closes its loop)')
+    controller, model, disturbance, key = check_run_inputs(params, controller, n_steps,
+                                                           checkpoint, model, disturbance, key)
+    observer = check_observer(observer, options.dt)
+    learned = checked_learned(learned, elide=True)
+    n_steps = run_steps(traj, n_steps, options.dt)
+    run = lambda tr, k: _simulate_jit(tr, law, params, model, controller, disturbance, k,
+                                      options, learned, n=n_steps, observer=observer,
+                                      checkpoint=checkpoint)
+    return run_batched(run, traj, key)
+
+
+def check_run_inputs(params, controller, n_steps, checkpoint, model, disturbance, key):
+    """The eager checks of a `simulate` call shared by every dimension: (controller, model,
+    disturbance, key) checked (TypeError / ValueError naming the argument)."""
     validate_params(params, "params")
     controller = as_controller(controller)
     check_positive_int("n_steps", n_steps, allow_none=True)
     check_positive_int("checkpoint", checkpoint, allow_none=True)
     model = params if model is None else validate_params(model, "model")
     disturbance, key = check_disturbance(disturbance, key)
-    observer = check_observer(observer, options.dt)
-    n_steps = _steps(traj, n_steps, options.dt)
-    run = lambda tr, k: _simulate_jit(tr, law, params, model, controller, disturbance, k,
-                                      options, n=n_steps, observer=observer,
-                                      checkpoint=checkpoint)
+    return controller, model, disturbance, key
+
+
+def run_batched(run, traj, key):
+    """`run(traj, key)` on one scenario, or under `vmap` over a batched one (flattened, key
+    `fold_in(key, i)` for scenario i), reshaped back to the batch's shape."""
     shape = traj.shape
     if shape == ():
         return run(traj, key)

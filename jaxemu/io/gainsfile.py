@@ -4,13 +4,15 @@ evaluator, Monte-Carlo and every later command.
     {"schema_version": 2,
      "mode": "paper" | "literal" | "feedback",
      "gains": {k_coll, kd_coll, ki_coll, k_roll, kd_roll, ki_roll, d, d1},   exactly these 8
-     "options": {simulate keyword: JSON value, ...},
+     "options": {simulate keyword: JSON value, ..., "learned": {...} (optional)},
      ... anything else under other top-level keys (config, loss_history, checkpoint, ...)}
 
 so that `simulate(traj, Gains(**gains), params, mode=mode, **options)` reproduces the tuned
-system. Version 1 is the same layout without "schema_version" (files written before it was
-added) and is read as is; a newer version is refused with a message naming it. Files are
-written atomically (temporary file + fsync + os.replace).
+system. "learned" is a learned feed-forward's JSON form (`LearnedFeedforward.to_json`,
+docs/model.md section 15), checked on reading and writing like every other option. Version 1
+is the same layout without "schema_version" (files written before it was added) and is read
+as is; a newer version is refused with a message naming it. Files are written atomically
+(temporary file + fsync + os.replace).
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from ..emulation.laws import MODES
 
 __all__ = ["SCHEMA_VERSION", "GainsFileError", "load_gains_file", "read_gains_file",
            "write_gains_file", "gains_payload", "write_json_atomic", "encode_tree",
-           "decode_tree", "versions"]
+           "decode_tree", "versions", "check_file_options"]
 
 SCHEMA_VERSION = 2
 
@@ -60,17 +62,30 @@ def decode_tree(enc: dict, template):
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
+def check_file_options(options: dict) -> dict:
+    """A gains file's options checked: the `OPTIONS` keywords (`check_options`) and
+    "learned" (a `LearnedFeedforward` or its JSON form, for the planar layer). Returns the
+    options in their JSON form (learned as its JSON dict)."""
+    options = dict(options)
+    learned = options.pop("learned", None)
+    check_options(options)
+    if learned is not None:
+        from ..emulation.learned import planar_learned
+        options["learned"] = planar_learned(learned).to_json()
+    return options
+
+
 def gains_payload(mode: str, gains: Gains, options: dict, **extra) -> dict:
     """The file's content: schema version, mode, the 8 gains, the simulate options, extras."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    check_options(dict(options))
+    options = check_file_options(options)
     clash = sorted(set(extra) & {"schema_version", "mode", "gains", "options"})
     if clash:
         raise ValueError(f"extra keys {clash} would overwrite the gains file's own")
     return {"schema_version": SCHEMA_VERSION, "mode": mode,
             "gains": {k: float(v) for k, v in zip(Gains._fields, gains)},
-            "options": dict(options), **extra}
+            "options": options, **extra}
 
 
 def write_gains_file(path: str, mode: str, gains: Gains, options: dict, **extra) -> dict:
@@ -119,7 +134,7 @@ def load_gains_file(path: str) -> dict:
     if not isinstance(options, dict):
         raise GainsFileError(f"gains file {path!r}: options must be an object")
     try:
-        check_options(options)
+        check_file_options(options)
     except (ValueError, TypeError) as e:
         raise GainsFileError(f"gains file {path!r}: {e}") from None
     return {**payload, "gains": Gains(*vals), "options": options,

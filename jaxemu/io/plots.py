@@ -7,7 +7,7 @@ import numpy as np
 
 from ..core.jsonio import png_path
 
-__all__ = ["plot_rollout", "pyplot", "save_figure"]
+__all__ = ["plot_rollout", "pyplot", "save_figure", "show_constant"]
 
 
 def pyplot():
@@ -35,13 +35,7 @@ def plot_rollout(rollout, path: str, title: str = "") -> str:
         for y, label, style in curves:
             ax[i].plot(tt, y, style, label=label, lw=1.4)
         ax[i].set_ylabel(ylabel)
-        ax[i].ticklabel_format(axis="y", useOffset=False)
-        lo = min(float(np.min(y)) for y, _, _ in curves)
-        hi = max(float(np.max(y)) for y, _, _ in curves)
-        mid, half = (lo + hi) / 2, (hi - lo) / 2
-        if half < 1e-4 * abs(mid) + 1e-12:      # a constant signal: show it, not its rounding
-            pad = max(0.5 * abs(mid), 1e-6)
-            ax[i].set_ylim(mid - pad, mid + pad)
+        show_constant(ax[i], [y for y, _, _ in curves])
         ax[i].set_title(f"({letter})", loc="left", fontsize=10)
         ax[i].grid(alpha=0.3)
         ax[i].legend(fontsize=8, loc="best")
@@ -70,6 +64,18 @@ def plot_rollout(rollout, path: str, title: str = "") -> str:
     for a in ax[-2:]:
         a.set_xlabel("time [s]")
     return save_figure(plt, fig, path, title)
+
+
+def show_constant(ax, ys) -> None:
+    """A signal constant but for its rounding gets y-limits around its value (not an axis of
+    1e-8 wiggles)."""
+    ax.ticklabel_format(axis="y", useOffset=False)
+    lo = min(float(np.min(y)) for y in ys)
+    hi = max(float(np.max(y)) for y in ys)
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    if half < 1e-4 * abs(mid) + 1e-12:
+        pad = max(0.5 * abs(mid), 1e-6)
+        ax.set_ylim(mid - pad, mid + pad)
 
 
 def save_figure(plt, fig, path: str, title: str) -> str:

@@ -28,7 +28,7 @@ from ..emulation.laws import make_law
 from ..engine.loop import rollout
 from ..engine.observers import SaveMetrics
 from ..engine.scenario import scenario_type
-from ..engine.simulation import landing_loop
+from ..engine.simulation import checked_learned, landing_loop
 from ..plants.disturbance import GustsAndNoise, PlantDrift
 from ..scenarios.divert import sample_diverts
 from ..scenarios.landing import (UNCERTAIN, DriftRanges, ScenarioDist, perturbed_params,
@@ -73,7 +73,7 @@ def _drift(sc, drift, dtype):
 
 
 def _run_scenario(sc, landing, drift, law, params, model, controller, dist, options, spread,
-                  *, n):
+                  learned, *, n):
     dt = options.dt
     traj = landing_trajectory(sc.z0, sc.phi0, sc.tf) if landing is None else landing
     plant = _plant(sc, params, spread)
@@ -81,7 +81,7 @@ def _run_scenario(sc, landing, drift, law, params, model, controller, dist, opti
     if drift is not None:                  # drift: this scenario's (c_atm_drift, thrust_sag)
         disturbance = PlantDrift(disturbance, drift[0], drift[1], traj.tf, dt=dt)
     loop = landing_loop(traj, law, plant, options, model=model, controller=controller,
-                        disturbance=disturbance, dh0=sc.dh0, dphi0=sc.dphi0)
+                        disturbance=disturbance, dh0=sc.dh0, dphi0=sc.dphi0, learned=learned)
     e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics(dt=dt))
     out = {k: getattr(e, k) for k in METRICS + ("diverged", "status", "first_failure")}
     rep = scenario_type(traj).landing(traj, e.final_spacecraft)
@@ -92,11 +92,12 @@ def _run_scenario(sc, landing, drift, law, params, model, controller, dist, opti
 
 
 def run_scenarios(key, index, law, params, dist, options, controller=None, divert=None,
-                  spread=None, drift=None, *, n):
+                  spread=None, drift=None, learned=None, *, n):
     """Metrics and sampled inputs of scenarios `index` (traceable; one device's shard). With
     `divert` (`DivertRanges`), each scenario is a divert landing drawn from it (from
     fold_in(fold_in(key, DIVERT_STREAM), i)), with dist's spreads, offsets and gusts. With
-    `drift` (`DriftRanges`) each scenario's helicopter drifts (`PlantDrift`)."""
+    `drift` (`DriftRanges`) each scenario's helicopter drifts (`PlantDrift`). `learned`: a
+    checked `LearnedFeedforward` in every scenario's emulation layer (None: none)."""
     sc = sample_scenarios(key, index, dist)
     if divert is None:
         landings = None
@@ -108,7 +109,7 @@ def run_scenarios(key, index, law, params, dist, options, controller=None, diver
     dr = (None if drift is None else
           jax.vmap(lambda s: _drift(s, drift, jnp.result_type(float)))(sc))
     one = lambda s, ld, d: _run_scenario(s, ld, d, law, params, params, controller, dist,
-                                         options, spread, n=n)
+                                         options, spread, learned, n=n)
     m = jax.vmap(one)(sc, landings, dr)
     inp.update({"dh0": sc.dh0, "dphi0": sc.dphi0})
     if drift is not None:
@@ -161,12 +162,13 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 reference: str = OPTIONS["reference"], track: str = OPTIONS["track"],
                 track_weight=OPTIONS["track_weight"],
                 lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
-                adapt_gains=OPTIONS["adapt_gains"]) -> MonteCarloResult:
+                adapt_gains=OPTIONS["adapt_gains"], learned=None) -> MonteCarloResult:
     """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
     summary.
 
     `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains`,
-    `adapt`, `adapt_gains` are `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
+    `adapt`, `adapt_gains` and `learned` (a `LearnedFeedforward` or its JSON dict) are
+    `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
     `DivertRanges` to draw divert landings from (docs/model.md section 11) instead of trajectories; `drift`: a
     `DriftRanges` of time-varying helicopters (`jaxemu.plants.disturbance.PlantDrift`); `controller` replaces Eq. 6 as in `simulate`. `chunk`
     scenarios run at once (default min(n, 8192)), split over all local devices along a `Mesh`
@@ -186,6 +188,7 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     if divert is not None and reference != "spacecraft":
         raise ValueError('divert landings need reference="spacecraft"')
     controller = as_controller(controller)
+    learned = checked_learned(learned)
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist() if dist is None else dist).check()
     if divert is not None:              # the envelope and feasibility with this plant's g_s
@@ -200,7 +203,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     chunk = max(-(-chunk // nd), 2) * nd
     local = functools.partial(_run_chunk, law=law, params=params, dist=dist, options=options,
                               controller=controller, divert=divert, spread=spread,
-                              drift=drift, n=steps)
+                              drift=drift, learned=checked_learned(learned, elide=True),
+                              n=steps)
     metrics, inputs, seconds, t_compile = _run_chunks(local, key, n, first, chunk, devices,
                                                       warmup, progress)
     info = {"n": int(n), "first": int(first), "steps": steps, "devices": nd, "chunk": chunk,
@@ -211,6 +215,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
             "drift": None if drift is None else drift.to_dict(),
             **{k: v for k, v in options.keywords().items()
                if k not in ("lateral_gains", "adapt_gains")}}
+    if learned is not None:
+        info["learned"] = learned.describe()
     return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
 
 

@@ -63,5 +63,8 @@ def euler_rates(phi, theta, p, q, r):
     """Z-Y-X Euler-angle rates (dphi/dt, dtheta/dt, dpsi/dt) [rad/s] from body rates (p, q, r)
     [rad/s] at roll `phi` and pitch `theta` (docs/model.md section 14; yaw does not enter)."""
     sf, cf = jnp.sin(phi), jnp.cos(phi)
+    st, ct = jnp.sin(theta), jnp.cos(theta)
     a = q * sf + r * cf
-    return p + a * jnp.tan(theta), q * cf - r * sf, a / jnp.cos(theta)
+    # tan(theta) as sin/cos: the thrust axis needs both anyway (one transcendental less a step)
+    b = a / ct
+    return p + b * st, q * cf - r * sf, b

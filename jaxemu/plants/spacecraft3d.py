@@ -31,7 +31,7 @@ from .kinematics import euler_rates, thrust_axis
 
 __all__ = ["SpacecraftState3D", "SpacecraftOutput3D", "spacecraft3d_dynamics",
            "thrust_to_wrench_3d", "wrench_to_thrust_3d", "clip_thrust_3d",
-           "spacecraft3d_acceleration_z", "spacecraft3d_advance", "spacecraft3d_step",
+           "spacecraft3d_acceleration_z", "clipped_rhs_3d", "spacecraft3d_advance", "spacecraft3d_step",
            "spacecraft3d_at_rest", "Spacecraft3D", "TrajectoryController3D",
            "trajectory_controller_3d"]
 
@@ -111,6 +111,12 @@ def spacecraft3d_dynamics(x: SpacecraftState3D, u, params: Params) -> Spacecraft
         q=(M + (izz - ixx) * x.r * x.p) / iyy,
         r=(n + (ixx - iyy) * x.p * x.q) / izz,
     )
+
+
+def clipped_rhs_3d(x: SpacecraftState3D, u, params: Params) -> SpacecraftState3D:
+    """dx/dt for the controller's inputs u = (F1, F2, F3, F4, N) after the limits
+    (`clip_thrust_3d`): the closed-loop field's right-hand side."""
+    return spacecraft3d_dynamics(x, clip_thrust_3d(u, params), params)
 
 
 def spacecraft3d_acceleration_z(x: SpacecraftState3D, u, params: Params):
