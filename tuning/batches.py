@@ -87,28 +87,30 @@ def heldout_batch(ranges: Ranges, train: je.Trajectory | None = None,
 CASE_COLUMNS = ("z0", "phi0", "tf")
 
 
-def read_cases(path: str, amax: float = Ranges.amax) -> je.Trajectory:
+def read_cases(path: str, amax: float = Ranges.amax, columns=CASE_COLUMNS, build=None):
     """Trajectories from a CSV with header z0,phi0,tf (other columns ignored), one a row. A
     row with fewer or more cells than the header, a non-numeric or non-finite value, z0 >= 0
     (at or below the ground), tf <= 0 or an infeasible landing (6 |z0| / tf^2 > amax, the
     rule tuning ranges obey) is a ValueError naming the file, the row (1 = the first data
-    row) and the column."""
+    row) and the column. `columns` / `build(*columns)`: another case layout (3-D:
+    z0,phi0,pitch0,tf and `landing_trajectory_3d`)."""
+    build = _traj if build is None else build
     try:
         with open(path, newline="") as f:
             rows = list(csv.reader(f))
     except OSError as e:
         raise ValueError(f"cannot read cases file {path!r}: {e.strerror}") from None
     header = [h.strip() for h in rows[0]] if rows else []
-    missing = [c for c in CASE_COLUMNS if c not in header]
+    missing = [c for c in columns if c not in header]
     if missing or len(rows) < 2:
-        raise ValueError(f"cases file {path!r} needs a header with columns z0,phi0,tf and at "
-                         "least one row" + (f"; missing {missing}" if rows else ""))
+        raise ValueError(f"cases file {path!r} needs a header with columns {','.join(columns)} "
+                         "and at least one row" + (f"; missing {missing}" if rows else ""))
     vals = []
     for i, row in enumerate(rows[1:], start=1):
         if len(row) != len(header):
             raise ValueError(f"{path}: row {i} has {len(row)} cells, the header {len(header)}")
         v = {}
-        for c in CASE_COLUMNS:
+        for c in columns:
             cell = row[header.index(c)]
             try:
                 v[c] = float(cell)
@@ -122,8 +124,8 @@ def read_cases(path: str, amax: float = Ranges.amax) -> je.Trajectory:
         if not feasible(v["z0"], v["tf"], amax):
             raise ValueError(f"{path}: row {i}: infeasible: 6|z0|/tf^2 = "
                              f"{6 * abs(v['z0']) / v['tf'] ** 2:.4g} m/s^2 > amax = {amax}")
-        vals.append([v[c] for c in CASE_COLUMNS])
-    return _traj(*np.array(vals).T)
+        vals.append([v[c] for c in columns])
+    return build(*np.array(vals).T)
 
 
 def divert_batch(key, n: int, ranges) -> "je.DivertLanding":

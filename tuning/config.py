@@ -12,6 +12,7 @@ from jaxemu.scenarios.divert import DivertRanges
 from jaxemu.analysis.requirements import MarginRequirements
 
 from .batches import default_ranges
+from . import kinds3d  # noqa: F401  (registers the 3-D kinds)
 from .kinds import KINDS, scenario_kind
 from .learned import check_learned_config
 from .loss import LossConfig
@@ -19,7 +20,8 @@ from .loss import LossConfig
 __all__ = ["TuneConfig", "PROTOCOLS", "SCENARIOS"]
 
 PROTOCOLS = ("joint", "paper")
-SCENARIOS = tuple(KINDS)      # the registered scenario kinds (tuning.kinds)
+SCENARIOS = tuple(k for k in KINDS if not k.endswith("3d"))   # --scenario (tuning.kinds)
+DIMS = (2, 3)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +48,8 @@ class TuneConfig:
     (docs/learned.md) of `learned_depth` hidden layers of `learned_width` units trained with
     the gains through the same loss, its own Adam step size `learned_lr`; freeze_gains: train
     the network alone (the gains, lateral gains and adaptation numbers stay at their start).
+    dims: 2 (the plane) or 3 (docs/3d.md: `Gains3D`, the 3-D kinds "landing3d" over
+    `ranges3d` (`jaxemu.scenarios.landing3d.Ranges3D`) and "divert3d" over `divert_ranges3d`).
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -72,6 +76,9 @@ class TuneConfig:
     learned_depth: int = 2
     learned_lr: float = 1e-3
     freeze_gains: bool = False
+    dims: int = 2
+    ranges3d: object = None
+    divert_ranges3d: object = None
 
     def __post_init__(self):
         if self.robust not in (None, "mean", "cvar"):
@@ -104,7 +111,8 @@ class TuneConfig:
                              "and 'literal' the PID closes no loop through the helicopter")
         if not (isinstance(self.margin_weight, (int, float)) and self.margin_weight > 0):
             raise ValueError(f"margin_weight must be > 0, got {self.margin_weight!r}")
-        kind = scenario_kind(self.scenario)
+        self._check_dims()
+        kind = self.kind
         full = {**je.OPTIONS, **self.options}
         need = kind.required_reference
         if need is not None and full["reference"] != need:
@@ -127,6 +135,20 @@ class TuneConfig:
         check_learned_config(self)
         object.__setattr__(self, "options", options_diff(check_options(dict(self.options))))
 
+    def _check_dims(self):
+        """dims 2 or 3; in 3-D (docs/3d.md) the options the 3-D tuner lacks are refused."""
+        if isinstance(self.dims, bool) or self.dims not in DIMS:
+            raise ValueError(f"dims must be 2 or 3, got {self.dims!r}")
+        if self.dims == 2:
+            return
+        lacking = {"protocol 'paper' (its trial 1 is planar)": self.protocol != "joint",
+                   "--robust": self.robust is not None,
+                   "--learned": self.learned is not None,
+                   "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none"}
+        for what, given in lacking.items():
+            if given:
+                raise ValueError(f"{what} is not available with --dims 3 yet (docs/3d.md)")
+
     @property
     def dt(self) -> float:
         return self.options.get("dt", je.OPTIONS["dt"])
@@ -148,8 +170,10 @@ class TuneConfig:
 
     @property
     def kind(self):
-        """The `tuning.kinds.ScenarioKind` of `scenario`."""
-        return scenario_kind(self.scenario)
+        """The `tuning.kinds.ScenarioKind` of `scenario` in `dims` (3-D: "<scenario>3d")."""
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+        return scenario_kind(self.scenario if self.dims == 2 else f"{self.scenario}3d")
 
     @property
     def scenario_ranges(self):
@@ -162,24 +186,33 @@ class TuneConfig:
 
     @property
     def height_scales(self) -> tuple:
-        """Heave-gain scales the margins must hold at: hover and the most rolled landing."""
-        phi = max(abs(self.ranges.phi0[0]), abs(self.ranges.phi0[1]))
-        return (1.0,) if phi == 0 else (1.0, math.cos(phi))
+        """Heave-gain scales the margins must hold at: hover and the most tilted landing
+        (cos(max|phi0|), in 3-D times cos(max|pitch0|))."""
+        big = lambda r: max(abs(r[0]), abs(r[1]))
+        c = math.cos(big(self.ranges.phi0))
+        if self.dims == 3:
+            r = self.ranges3d
+            c = math.cos(big(r.phi0)) * math.cos(big(r.pitch0))
+        return (1.0,) if c == 1.0 else (1.0, c)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["ranges"] = self.ranges.to_dict()
-        if self.divert_ranges is not None:
-            d["divert_ranges"] = self.divert_ranges.to_dict()
+        for kind in KINDS.values():
+            r = getattr(self, kind.ranges_field)
+            if r is not None:
+                d[kind.ranges_field] = r.to_dict()
+        if self.dims == 2:          # a planar run's file stays as before the 3-D fields
+            for k in ("dims", "ranges3d", "divert_ranges3d"):
+                d.pop(k)
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "TuneConfig":
         d = dict(d)
-        d["ranges"] = je.Ranges.from_dict(d["ranges"])
         d["loss"] = LossConfig(**d["loss"])
         if d.get("margins") is not None:
             d["margins"] = MarginRequirements(**d["margins"])
-        if d.get("divert_ranges") is not None:
-            d["divert_ranges"] = DivertRanges.from_dict(d["divert_ranges"])
+        for kind in KINDS.values():
+            if d.get(kind.ranges_field) is not None:
+                d[kind.ranges_field] = kind.ranges_type.from_dict(d[kind.ranges_field])
         return cls(**d)

@@ -30,12 +30,23 @@ from jaxemu.core.jsonio import check_output_paths, write_all
 from jaxemu.core.options import OPTIONS
 from jaxemu.emulation.learned import as_learned, describe_options
 
+from jaxemu.scenarios.divert3d import read_scenarios_3d
+
 from .batches import default_ranges, read_cases
 from .kinds import kind_of, scenario_kind
+from .kinds3d import read_cases_3d
 
 __all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS"]
 
 CASE_KEYS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "max_roll_h")
+#: 3-D (docs/3d.md): the planar keys and the new channels' errors.
+CASE_KEYS_3D = CASE_KEYS + ("max_ex", "max_etheta", "rms_etheta", "max_epsi", "rms_epsi",
+                            "max_ehor", "max_pitch_h")
+_COORDS = ("x", "y", "z", "phi", "theta", "psi")
+#: The 3-D NPZ (SPEC 14's outputs): states n + 1 samples, inputs n.
+NPZ_INPUTS_3D = ("f1", "f2", "f3", "f4", "n_yaw", "delta_coll", "delta_roll", "delta_pitch",
+                 "delta_yaw")
+NPZ_KEYS_3D = ("t",) + tuple(f"{c}_{s}" for s in "sh" for c in _COORDS) + NPZ_INPUTS_3D
 LANDING_KEYS = ("landing_miss_y", "touchdown_speed", "landed")
 NPZ_KEYS = ("t", "f1", "f2", "delta_coll", "delta_roll", "z_s", "y_s", "phi_s", "z_h", "y_h",
             "phi_h")
@@ -59,16 +70,17 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
     opts = _opts(options)
     n = je.n_steps_for(cases.tf, opts["dt"])
     landing = scenario_type(cases).landing
+    keys = CASE_KEYS_3D if isinstance(gains, je.Gains3D) else CASE_KEYS
 
     @jax.jit
     def run(tr):
         e = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n,
                                            observer=je.SaveMetrics(), **opts))(tr)
-        out = {**{k: getattr(e, k) for k in CASE_KEYS}, "diverged": e.diverged}
+        out = {**{k: getattr(e, k) for k in keys}, "diverged": e.diverged}
         rep = landing(tr, e.final_spacecraft)
         if rep is not None:                     # a scenario with a landing check
-            out.update(landing_miss_y=rep.miss_y, touchdown_speed=rep.speed,
-                       landed=rep.landed)
+            miss = rep.miss_y if hasattr(rep, "miss_y") else rep.miss   # 3-D: horizontal
+            out.update(landing_miss_y=miss, touchdown_speed=rep.speed, landed=rep.landed)
         return out
 
     cols = _columns(cases)
@@ -90,12 +102,15 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
     own = np.round(cols["tf"] / dt).astype(int)
     n = int(own.max())
     m = len(own)
-    out = {k: np.full((m, n + 1), np.nan) for k in NPZ_KEYS}
+    three = isinstance(gains, je.Gains3D)
+    keys, inputs = ((NPZ_KEYS_3D, NPZ_INPUTS_3D) if three
+                    else (NPZ_KEYS, ("f1", "f2", "delta_coll", "delta_roll")))
+    out = {k: np.full((m, n + 1), np.nan) for k in keys}
 
     @jax.jit
     def run(tr):
         r = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n, **opts))(tr)
-        return {k: getattr(r, k) for k in NPZ_KEYS}
+        return {k: getattr(r, k) for k in keys}
 
     for i in range(0, m, chunk):
         got = run(_take(cases, cols, slice(i, i + chunk)))
@@ -105,7 +120,7 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
                 v = np.asarray(v[j], float)
                 cnt = own[c] + 1 if v.shape[0] == n + 1 else own[c]
                 out[k][c, :cnt] = v[:cnt]
-    for k in ("f1", "f2", "delta_coll", "delta_roll"):
+    for k in inputs:
         out[k] = out[k][:, :n]
     return out
 
@@ -132,7 +147,7 @@ def summarise(res: dict) -> dict:
     ok = ~res["diverged"]
     s = {"n": int(len(res["max_ez"])), "diverged": int((~ok).sum()),
          "maxima_over": int(ok.sum()) if ok.any() else int(len(ok))}
-    for k in CASE_KEYS:
+    for k in (k for k in CASE_KEYS_3D if k in res):
         v = res[k][ok] if ok.any() else res[k]
         s[k] = float(np.max(v)) if k.startswith("max") else float(np.sqrt(np.mean(v**2)))
     if "landed" in res:
@@ -145,7 +160,8 @@ def summarise(res: dict) -> dict:
 def _default_cases(gf):
     """The held-out set of the file's training scenario kind and ranges."""
     cfg = gf.get("config", {})
-    kind = scenario_kind(cfg.get("scenario", "landing"))
+    name = cfg.get("scenario", "landing")
+    kind = scenario_kind(name if gf.get("dims", 2) == 2 else f"{name}3d")
     stored = cfg.get(kind.ranges_field)
     ranges = (kind.ranges_type.from_dict(stored) if stored is not None
               else default_ranges(gf["mode"]) if kind.name == "landing" else kind.ranges_type())
@@ -178,6 +194,9 @@ def main(argv=None) -> int:
     print("  max|e_z| {max_ez:.4g} m   rms e_z {rms_ez:.4g} m   max|e_phi| {max_ephi:.4g} rad"
           "   rms e_phi {rms_ephi:.4g} rad   max|e_y| {max_ey:.4g} m   diverged {diverged}"
           .format(**summ) + _excluded(summ))
+    if "max_etheta" in summ:
+        print("  max|e_theta| {max_etheta:.4g} rad   max|e_psi| {max_epsi:.4g} rad   max|e_x| "
+              "{max_ex:.4g} m   max horizontal {max_ehor:.4g} m".format(**summ))
     if "landed" in summ:
         print("  landed {landed} of {n}   max |y_s(tf) - y1| {max_landing_miss_y:.3g} m   max "
               "touchdown speed {max_touchdown_speed:.3g} m/s".format(**summ) + _excluded(summ))
@@ -205,8 +224,8 @@ def _excluded(summ) -> str:
 
 
 def _case_rows(res, n) -> list:
-    cols = [k for k in ("z0", "phi0", "tf", "y1", "t_div") if k in res]
-    keys = CASE_KEYS + (LANDING_KEYS if "landed" in res else ())
+    cols = [k for k in ("z0", "phi0", "pitch0", "tf", "x1", "y1", "t_div") if k in res]
+    keys = tuple(k for k in CASE_KEYS_3D if k in res) + (LANDING_KEYS if "landed" in res else ())
     return [{**{k: float(res[k][i]) for k in cols},
              **{k: (bool(res[k][i]) if k == "landed" else _num(res[k][i])) for k in keys},
              "diverged": bool(res["diverged"][i])} for i in range(n)]
@@ -219,10 +238,14 @@ def _inputs(args):
     check_output_paths(json=args.json_out, save_rollouts=args.save_rollouts)
     gf = read_gains_file(args.file)
     params = load_params_file(args.params)["params"] if args.params else je.paper_params()
+    three = gf["dims"] == 3
+    if args.scenarios or args.cases:
+        _check_dims_of_csv(args.scenarios or args.cases, three, args.file)
     if args.scenarios:
-        cases = read_scenarios(args.scenarios, g_s=float(params.g_s))
+        cases = (read_scenarios_3d if three else read_scenarios)(args.scenarios,
+                                                                g_s=float(params.g_s))
     elif args.cases:
-        cases = read_cases(args.cases)
+        cases = read_cases_3d(args.cases) if three else read_cases(args.cases)
     else:
         cases = _default_cases(gf)
     options = dict(gf["options"])
@@ -232,6 +255,24 @@ def _inputs(args):
                          f"they need reference={need!r} (its options: "
                          f"{describe_options(options)})")
     return gf, params, cases, options
+
+_ONLY_3D = ("pitch0", "x1")
+
+
+def _check_dims_of_csv(path: str, three: bool, gains_path: str) -> None:
+    """A planar gains file refuses 3-D cases (a pitch0 or x1 column) rather than ignoring the
+    column (a 3-D file's readers refuse a planar header themselves)."""
+    import csv
+    try:
+        with open(path, newline="") as f:
+            header = [h.strip() for h in next(csv.reader(f), [])]
+    except OSError:
+        return                                  # the reader reports it
+    extra = [c for c in _ONLY_3D if c in header]
+    if extra and not three:
+        raise ValueError(f"{path} holds 3-D cases (columns {extra}) but {gains_path} is a "
+                         "planar gains file: tune with --dims 3 for them")
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -44,7 +44,7 @@ def start_tree(cfg: TuneConfig):
     track="position" also the lateral gains ({"gains": ..., "lateral_gains": ...}), with
     adapt != "none" also the adaptation numbers `jaxemu.emulation.adaptation.TUNABLE` of that mode
     ({..., "adapt_gains": {name: value}})."""
-    gains = je.default_gains(cfg.mode)
+    gains = je.default_gains(cfg.mode) if cfg.dims == 2 else je.default_gains_3d(cfg.mode)
     adapt = cfg.options.get("adapt", "none")
     if cfg.track != "position" and adapt == "none":
         return gains
@@ -61,7 +61,7 @@ def start_tree(cfg: TuneConfig):
 
 def split_tree(tree):
     """(Gains, numeric simulate options) of a tuned tree."""
-    if isinstance(tree, je.Gains):
+    if isinstance(tree, (je.Gains, je.Gains3D)):
         return tree, {}
     return tree["gains"], {k: v for k, v in tree.items() if k != "gains"}
 

@@ -6,7 +6,8 @@ Per trajectory (`jaxemu.engine.metrics`' means over its valid samples and input 
     mse_ez / z_scale^2 + mse_ephi / phi_scale^2 + effort * mse_stick_rate
       + saturation * mse_excess
 with track="position" the roll term is the lateral one, mse_ey / y_scale^2 (the roll mismatch
-is whatever the thrust vector needs, reported, not penalised).
+is whatever the thrust vector needs, reported, not penalised); in 3-D the attitude term is
+(mse_ephi + mse_etheta + mse_epsi) / phi_scale^2 (`_error_terms`).
 Over the batch: the mean, a soft maximum (power mean of exponent `worst_p` > 1), or the CVaR.
 """
 from __future__ import annotations
@@ -62,11 +63,27 @@ class LossAux(NamedTuple):
     status: Any           # (B,) jaxemu.Status codes
 
 
-def trajectory_losses(e: je.TrackingErrors, cfg: LossConfig, track: str = "attitude"):
-    """(B,) loss of each trajectory from its `TrackingErrors`."""
+def _error_terms(e, cfg: LossConfig, track: str):
+    """The emulation-error part. Planar: mse_ez / z_scale^2 + mse_ephi / phi_scale^2 (with
+    track="position" mse_ey / y_scale^2 instead of the roll). 3-D (`TrackingErrors3D`):
+    mse_ez / z_scale^2 + (mse_ephi + mse_etheta + mse_epsi) / phi_scale^2, with
+    track="position" (mse_ex + mse_ey) / y_scale^2 + mse_epsi / phi_scale^2 instead of the
+    attitude (roll and pitch are whatever the thrust vector needs)."""
+    if isinstance(e, je.TrackingErrors3D):
+        m = e.mse
+        if track == "position":
+            second = (m["ex"] + m["ey"]) / cfg.y_scale**2 + m["epsi"] / cfg.phi_scale**2
+        else:
+            second = (m["ephi"] + m["etheta"] + m["epsi"]) / cfg.phi_scale**2
+        return m["ez"] / cfg.z_scale**2 + second
     second = (e.mse_ey / cfg.y_scale**2 if track == "position"
               else e.mse_ephi / cfg.phi_scale**2)
-    loss = e.mse_ez / cfg.z_scale**2 + second
+    return e.mse_ez / cfg.z_scale**2 + second
+
+
+def trajectory_losses(e: je.TrackingErrors, cfg: LossConfig, track: str = "attitude"):
+    """(B,) loss of each trajectory from its `TrackingErrors` (or `TrackingErrors3D`)."""
+    loss = _error_terms(e, cfg, track)
     if cfg.effort:
         loss = loss + cfg.effort * e.mse_stick_rate
     if cfg.saturation:

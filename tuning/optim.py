@@ -29,13 +29,24 @@ import jaxemu as je
 __all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta",
            "from_theta", "make_optimizer", "flat", "step_size", "scale_step_size", "GuardState",
            "guarded_step", "PID_MASK", "D_MASK", "ALL_MASK", "all_finite", "with_learned",
-           "from_params"]
+           "from_params", "FALLBACK_SCALES_3D"]
 
 #: Typical size of each gain per mode, used where the curvature gives no scale.
 FALLBACK_SCALES = {
     "paper": je.Gains(1.0, 0.01, 1.0, 1.0, 0.01, 1.0, 1e-3, 0.1),
     "feedback": je.Gains(0.1, 0.04, 0.05, 1.0, 0.2, 0.5, 1e-3, 0.01),
     "literal": je.Gains(3e-5, 3e-6, 3e-5, 1e-4, 4e-4, 1e-4, 1e-3, 0.1),
+}
+
+#: The same for the 3-D gains (docs/3d.md): each channel's PID as its planar counterpart
+#: (the roll channel's for pitch and yaw), d, d1, d2.
+FALLBACK_SCALES_3D = {
+    "paper": je.Gains3D(1.0, 0.01, 1.0, 1.0, 0.01, 1.0, 1.0, 0.01, 1.0, 1.0, 0.01, 1.0, 1e-3,
+                        0.1, 0.1),
+    "feedback": je.Gains3D(0.1, 0.04, 0.05, 1.0, 0.2, 0.5, 1.0, 0.2, 0.5, 1.0, 0.2, 0.5, 1e-3,
+                           0.01, 0.01),
+    "literal": je.Gains3D(3e-5, 3e-6, 3e-5, 1e-4, 4e-4, 1e-4, 1e-4, 4e-4, 1e-4, 1e-4, 3e-4,
+                          1e-4, 1e-3, 0.1, 0.1),
 }
 
 #: Which gains a stage trains (True) and freezes (False).
@@ -46,11 +57,12 @@ D_MASK = je.Gains(*[False] * 6, True, True)
 
 def _fallback(mode: str, start):
     """Typical sizes, leaf by leaf, of a start tree (Gains, or {"gains": Gains, ...})."""
-    if isinstance(start, je.Gains):
-        return np.asarray(FALLBACK_SCALES[mode], float)
+    table = lambda g: FALLBACK_SCALES_3D if isinstance(g, je.Gains3D) else FALLBACK_SCALES
+    if isinstance(start, (je.Gains, je.Gains3D)):
+        return np.asarray(table(start)[mode], float)
     parts = []
     for k, v in start.items():
-        fb = FALLBACK_SCALES[mode] if k == "gains" else v
+        fb = table(v)[mode] if k == "gains" else v
         parts.append(np.asarray(jax.tree_util.tree_leaves(fb), float))
     return np.concatenate(parts)
 
@@ -120,7 +132,7 @@ def from_params(params, scales):
     if not (isinstance(params, dict) and "learned" in params and "theta" in params):
         return from_theta(params, scales)
     tree = from_theta(params["theta"], scales)
-    tree = {"gains": tree} if isinstance(tree, je.Gains) else dict(tree)
+    tree = {"gains": tree} if isinstance(tree, (je.Gains, je.Gains3D)) else dict(tree)
     return {**tree, "learned": params["learned"]}
 
 

@@ -1,6 +1,7 @@
 """End-of-run report of a tuning: error table (start vs tuned, training vs held-out) and PNGs."""
 from __future__ import annotations
 
+import math
 
 import numpy as np
 
@@ -29,7 +30,10 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
             res = evaluate_cases(g, batch, mode=cfg.mode, options=opts[name], params=params)
             out[name][set_name] = summarise(res)
             if set_name == "heldout":
-                roll[name] = float(np.max(res["max_roll_h"][~res["diverged"]], initial=0.0))
+                big = lambda k: float(np.max(res[k][~res["diverged"]], initial=0.0))
+                roll[name] = big("max_roll_h")
+                if "max_pitch_h" in res:    # 3-D: the heave gain is cos(phi) cos(theta)
+                    roll[name] = math.acos(math.cos(roll[name]) * math.cos(big("max_pitch_h")))
             if name == "tuned" and set_name == "heldout":
                 key = "max_ey" if cfg.track == "position" else "max_ez"
                 i = int(np.nanargmax(np.where(res["diverged"], np.inf, res[key])))
@@ -52,6 +56,8 @@ def paper_trials(cfg, gains_by_name: dict, params=None) -> dict:
 
 
 def format_table(ev: dict) -> str:
+    if "max_etheta" in ev["tuned"]["heldout"]:
+        return _format_table_3d(ev)
     divert = "landed" in ev["tuned"]["heldout"]
     head = (f"{'gains':>6} {'set':>8} {'n':>4} {'max|e_z| m':>11} {'rms e_z m':>10} "
             f"{'max|e_phi| rad':>15} {'rms e_phi rad':>14} {'max|e_y| m':>11} {'diverged':>8}"
@@ -66,6 +72,25 @@ def format_table(ev: dict) -> str:
     return "\n".join(lines)
 
 
+_COLUMNS_3D = (("max|e_z| m", "max_ez"), ("rms e_z m", "rms_ez"), ("max|e_phi|", "max_ephi"),
+               ("max|e_theta|", "max_etheta"), ("max|e_psi|", "max_epsi"),
+               ("max|e_xy| m", "max_ehor"))
+
+
+def _format_table_3d(ev: dict) -> str:
+    """The 3-D table: e_z, the three attitude errors [rad] and the horizontal error."""
+    head = f"{'gains':>6} {'set':>8} {'n':>4} " + " ".join(f"{h:>12}" for h, _ in _COLUMNS_3D) \
+        + f" {'diverged':>8}"
+    lines = [head, "-" * len(head)]
+    for name in ("start", "tuned"):
+        for s in ("train", "heldout"):
+            r = ev[name][s]
+            lines.append(f"{name:>6} {s:>8} {r['n']:>4} "
+                         + " ".join(f"{r[k]:>12.4g}" for _, k in _COLUMNS_3D)
+                         + f" {r['diverged']:>8}")
+    return "\n".join(lines)
+
+
 def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=None,
                     options: dict | None = None) -> dict:
     """docs/model.md section 13's margins of both loops at hover and, with `max_roll` [rad], the worst of each
@@ -74,7 +99,6 @@ def margins_summary(cfg, gains: je.Gains, max_roll: float | None = None, params=
     scales in [cos(max_roll), 1]. With the config's requirements: whether all are met.
     `options` (default cfg.options): with adapt != "none" the loops include the adaptation
     (`jaxemu.analysis.composed`; the heave-gain scale then acts on the PID's gains only)."""
-    import math
     from jaxemu.cli.margins import margins_report, to_json
     from jaxemu.analysis.composed import margins_with_options
     from jaxemu.analysis.requirements import scaled_loop

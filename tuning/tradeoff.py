@@ -61,6 +61,8 @@ def main(argv=None) -> int:
     try:
         check_output_paths(json=a.json_out, plot=a.plot and png_path(a.plot))
         gf = load_gains_file(a.gains)
+        if gf["dims"] != 2:
+            raise ValueError(f"{a.gains} is a 3-D gains file: the trade-off is planar")
         opts = dict(gf["options"])
         if gf["mode"] != "feedback" or opts.get("track") != "position":
             raise ValueError(f"{a.gains} was not tuned with --mode feedback --track position")

@@ -54,6 +54,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="initial z range [m] (negative: above ground); default per mode")
     ap.add_argument("--phi0", type=float, nargs=2, metavar=("LO", "HI"), help="initial roll [rad]")
     ap.add_argument("--tf", type=float, nargs=2, metavar=("LO", "HI"), help="duration range [s]")
+    _dims_arguments(ap, d)
     ap.add_argument("--amax", type=float, default=d(12.0),
                     help="feasibility: keep 6|z0|/tf^2 <= amax [m/s^2]")
     ap.add_argument("--inversion", choices=je.INVERSIONS, default=d("coupled"),
@@ -90,16 +91,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="fresh uncertain batch each step (model spreads of "
                          "jaxemu.ScenarioDist); minimise its mean or CVaR")
     ap.add_argument("--alpha", type=float, default=d(0.9), help="CVaR level for --robust cvar")
-    ap.add_argument("--min-gain-margin", type=float, metavar="DB",
-                    help="feedback loops: gain margin at least this [dB] (docs/model.md section 13)")
-    ap.add_argument("--min-phase-margin", type=float, metavar="DEG",
-                    help="feedback loops: phase margin at least this [deg]")
-    ap.add_argument("--max-ms", type=float, metavar="MS",
-                    help="feedback loops: sensitivity peak Ms at most this")
-    ap.add_argument("--min-delay-margin", type=float, metavar="S",
-                    help="feedback loops: delay margin at least this [s]")
-    ap.add_argument("--margin-weight", type=float, default=d(1.0),
-                    help="weight of the margin penalty in the loss")
+    _margin_arguments(ap, d)
     ap.add_argument("--params", help="params file (docs/model.md section 12) of the helicopter model (plants and "
                                      "the emulator's model)")
     ap.add_argument("--spread", choices=("uniform", "identified"), default=d("uniform"),
@@ -114,6 +106,24 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
 
 def _learned_args(ap, d) -> argparse.ArgumentParser:
     """The learned feed-forward's flags (docs/learned.md) added to `ap`."""
+    _learned_arguments(ap, d)
+    return ap
+
+
+def _margin_arguments(ap, d) -> None:
+    ap.add_argument("--min-gain-margin", type=float, metavar="DB",
+                    help="feedback loops: gain margin at least this [dB] (docs/model.md section 13)")
+    ap.add_argument("--min-phase-margin", type=float, metavar="DEG",
+                    help="feedback loops: phase margin at least this [deg]")
+    ap.add_argument("--max-ms", type=float, metavar="MS",
+                    help="feedback loops: sensitivity peak Ms at most this")
+    ap.add_argument("--min-delay-margin", type=float, metavar="S",
+                    help="feedback loops: delay margin at least this [s]")
+    ap.add_argument("--margin-weight", type=float, default=d(1.0),
+                    help="weight of the margin penalty in the loss")
+
+
+def _learned_arguments(ap, d) -> None:
     ap.add_argument("--learned", choices=("mlp",),
                     help="also train a learned feed-forward on the reference sticks "
                          "(docs/learned.md): a multilayer perceptron of spacecraft-side signals")
@@ -125,7 +135,13 @@ def _learned_args(ap, d) -> argparse.ArgumentParser:
                     help="with --learned: Adam learning rate of the network's weights")
     ap.add_argument("--freeze-gains", action="store_true",
                     help="with --learned: train the network alone, the gains held")
-    return ap
+
+
+def _dims_arguments(ap, d) -> None:
+    ap.add_argument("--dims", type=int, choices=(2, 3), default=d(2),
+                    help="2: the plane; 3: four sticks, 3-D landings (docs/3d.md)")
+    ap.add_argument("--pitch0", type=float, nargs=2, metavar=("LO", "HI"),
+                    help="initial pitch range [rad] of 3-D landings (default +-pi/5)")
 
 
 def _config_from_args(a) -> TuneConfig:
@@ -142,6 +158,16 @@ def _config_from_args(a) -> TuneConfig:
                      if divert else None)
     if a.y1 and not divert:
         raise ValueError("--y1 sets the divert target range: it needs --scenario divert")
+    if a.pitch0 and a.dims != 3:
+        raise ValueError("--pitch0 is the 3-D landings' pitch range: it needs --dims 3")
+    if a.dims == 3 and divert:
+        raise ValueError("--dims 3 --scenario divert is not available in the tuner yet "
+                         "(docs/3d.md)")
+    ranges3d = None
+    if a.dims == 3:
+        from jaxemu.scenarios.landing3d import Ranges3D
+        ranges3d = Ranges3D(ranges.z0, ranges.phi0, ranges.tf, ranges.amax,
+                            tuple(a.pitch0) if a.pitch0 else Ranges3D.pitch0)
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
                "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt}
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p)
@@ -161,7 +187,7 @@ def _config_from_args(a) -> TuneConfig:
                       divert_ranges=divert_ranges, model=model, spread=a.spread,
                       learned=a.learned, learned_width=a.learned_width,
                       learned_depth=a.learned_depth, learned_lr=a.learned_lr,
-                      freeze_gains=a.freeze_gains)
+                      freeze_gains=a.freeze_gains, dims=a.dims, ranges3d=ranges3d)
 
 
 #: What each configuration flag sets, for the --resume comparison.
@@ -190,7 +216,8 @@ _FLAG_FIELDS = {
     "params": lambda c: c.model and c.model["params"],
     "learned": lambda c: c.learned, "learned_width": lambda c: c.learned_width,
     "learned_depth": lambda c: c.learned_depth, "learned_lr": lambda c: c.learned_lr,
-    "freeze_gains": lambda c: c.freeze_gains,
+    "freeze_gains": lambda c: c.freeze_gains, "dims": lambda c: c.dims,
+    "pitch0": lambda c: c.ranges3d and c.ranges3d.pitch0,
 }
 
 
@@ -253,8 +280,10 @@ def main(argv=None) -> int:
 
 def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
     from . import report
-    tuned = je.Gains(*(payload["gains"][k] for k in je.Gains._fields))
-    start = je.default_gains(cfg.mode)
+    cls, default = ((je.Gains, je.default_gains) if cfg.dims == 2
+                    else (je.Gains3D, je.default_gains_3d))
+    tuned = cls(*(payload["gains"][k] for k in cls._fields))
+    start = default(cfg.mode)
     train = training_batch(cfg)
     params = cfg.params()
     ev = report.evaluation(cfg, train, start, tuned, tuned_options=payload["options"],

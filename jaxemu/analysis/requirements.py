@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from ..core.params import Params
 from ..emulation.emulator import Gains
 from .composed import composed_grid_margins
-from .stability import LOOPS, grid_margins
+from .stability import grid_margins, loops_of
 
 __all__ = ["MarginRequirements", "margin_penalty", "scaled_loop"]
 
@@ -71,7 +71,7 @@ def margin_penalty(gains: Gains, params: Params, req: MarginRequirements, *,
     the PID's gains only, an approximation for the adaptation's own path)."""
     total = 0.0
     composed = options is not None and options.get("adapt", "none") != "none"
-    for loop in LOOPS:
+    for loop in loops_of(gains):
         for s in (height_scales if loop == "height" else (1.0,)):
             g = gains if s == 1.0 else scaled_loop(gains, loop, s)
             if composed:

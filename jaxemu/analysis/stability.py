@@ -37,19 +37,40 @@ from ..emulation.emulator import Gains
 from .linear import linearize, zoh
 from ..core.params import Params
 
-__all__ = ["LOOPS", "loop_plant", "pid_gains", "loop_response", "closed_loop_matrix",
+__all__ = ["LOOPS", "LOOPS_3D", "loops_of", "loop_plant", "pid_gains", "loop_response", "closed_loop_matrix",
            "loop_margins", "grid_margins", "GridMargins", "margins_from_response",
            "margins_along", "frequency_grid", "loop_transfer_function",
            "margins_of", "spectral_radius"]
 
 LOOPS = ("height", "roll")
+#: The loops of the 3-D feedback law (docs/model.md section 14): at hover the pitch loop
+#: k14/(s (s + k15)) and the yaw loop k16/(s (s + k17)) join the planar two, each SISO (the
+#: collective drives yaw through k_qz, yaw drives nothing back).
+LOOPS_3D = LOOPS + ("pitch", "yaw")
 #: (channel states, input index, output state) of each loop in the helicopter's state
 _CHANNEL = {"height": ((0, 1, 4, 5), 0, 0), "roll": ((2, 3), 1, 2)}
+#: (effectiveness, damping) constants of the 3-D attitude loops' second-order plants
+_ATTITUDE = {"pitch": ("k14", "k15"), "yaw": ("k16", "k17")}
+
+
+def loops_of(gains) -> tuple:
+    """The loops a gain set closes: LOOPS, or LOOPS_3D for `Gains3D` (15 gains)."""
+    return LOOPS_3D if len(gains) == 15 else LOOPS
 
 
 def _check_loop(loop):
-    if loop not in LOOPS:
-        raise ValueError(f"loop must be one of {LOOPS}, got {loop!r}")
+    if loop not in LOOPS_3D:
+        raise ValueError(f"loop must be one of {LOOPS_3D}, got {loop!r}")
+
+
+def _attitude_plant(loop: str, params: Params, dt: float):
+    """(Ad, Bd, C) of theta/delta_pitch = k14/(s (s + k15)) or psi/delta_yaw = k16/(s (s +
+    k17)) at hover (states angle, body rate), exact ZOH."""
+    b, a = (getattr(params, k) for k in _ATTITUDE[loop])
+    A = jnp.array([[0.0, 1.0], [0.0, 0.0]]).at[1, 1].set(-a)
+    B = jnp.array([[0.0], [0.0]]).at[1, 0].set(b)
+    Ad, Bd = zoh(A, B, dt)
+    return Ad, Bd, jnp.array([[1.0, 0.0]], A.dtype)
 
 
 def loop_plant(loop: str, params: Params, *, dt: float = 0.01, x_h=None, sticks=None):
@@ -57,6 +78,11 @@ def loop_plant(loop: str, params: Params, *, dt: float = 0.01, x_h=None, sticks=
     helicopter state `x_h` with `sticks` (docs/model.md section 13: P_h = act_b0 z_theta / ((s^2 + act_a1 s +
     act_a0) s (s - z_w)), P_phi = k12 / (s (s + k13)) at hover)."""
     _check_loop(loop)
+    if loop in _ATTITUDE:
+        if x_h is not None:
+            raise ValueError(f"the {loop} loop is linearised at hover only (docs/model.md "
+                             "section 14); margins along a rollout are planar")
+        return _attitude_plant(loop, params, dt)
     m = linearize("helicopter", params, x_h, sticks, dt=dt)
     idx, i_u, i_y = _CHANNEL[loop]
     ix = jnp.asarray(idx)
@@ -68,10 +94,11 @@ def loop_plant(loop: str, params: Params, *, dt: float = 0.01, x_h=None, sticks=
 
 
 def pid_gains(gains: Gains, loop: str):
-    """(k, kd, ki) of the loop's PID (Eq. 11 for height, Eq. 12 for roll)."""
+    """(k, kd, ki) of the loop's PID (Eq. 11 for height, Eq. 12 for roll; in 3-D the pitch
+    and yaw channels' of `Gains3D`)."""
     _check_loop(loop)
-    return ((gains.k_coll, gains.kd_coll, gains.ki_coll) if loop == "height"
-            else (gains.k_roll, gains.kd_roll, gains.ki_roll))
+    name = {"height": "coll"}.get(loop, loop)
+    return tuple(getattr(gains, f"{p}_{name}") for p in ("k", "kd", "ki"))
 
 
 def frequency_grid(dt: float, n: int = 2048, lo: float = 1e-4):
@@ -149,7 +176,7 @@ def loop_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, x
     phase_crossover_rad_s, ms, stable, closed_loop_poles (infinite values as float inf)."""
     plant = tuple(np.asarray(v, float) for v in loop_plant(loop, params, dt=dt, x_h=x_h,
                                                             sticks=sticks))
-    g = Gains(*(float(v) for v in gains))
+    g = type(gains)(*(float(v) for v in gains))
     M = np.asarray(closed_loop_matrix(g, loop, params, dt=dt, plant=plant), float)
     if pid_gains(g, loop)[2] == 0.0:
         # ki = 0: the PID's integral state feeds nothing (its column is ki Bd = 0), so its

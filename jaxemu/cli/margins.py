@@ -34,9 +34,9 @@ def margins_report(gains, params, dt: float = 0.01, options: dict | None = None)
     gains file's `options` of adapt != "none", the loops include the adaptation
     (`jaxemu.analysis.composed`)."""
     from ..analysis.composed import margins_with_options
-    from ..analysis.stability import LOOPS
+    from ..analysis.stability import loops_of
     out = {}
-    for loop in LOOPS:
+    for loop in loops_of(gains):
         m = margins_with_options(gains, loop, params, options=options, dt=dt)
         if not m["stable"]:
             m = {**{k: None for k in KEYS}, "stable": False,
@@ -113,6 +113,9 @@ def main(argv=None) -> int:
         params = load_params_file(a.params)["params"] if a.params else paper_params()
         if a.plot_time and not a.along:
             raise ValueError("--plot-time needs --along Z0 PHI0 TF")
+        if a.along and gf["dims"] == 3:
+            raise ValueError(f"{a.gains} is a 3-D gains file: --along linearises the planar "
+                             "helicopter; the 3-D loops are analysed at hover (docs/3d.md)")
         if a.along:
             z0, phi0, tf = a.along
             if not (z0 < 0 and tf > 0 and math.isfinite(phi0)):

@@ -130,6 +130,9 @@ def _inputs(a) -> dict:
     opts = {}
     if a.gains:
         gf = load_gains_file(a.gains)
+        if gf["dims"] != 2:
+            raise ValueError(f"{a.gains} is a 3-D gains file: Monte-Carlo in 3-D is not "
+                             "available yet (docs/3d.md)")
         gains, mode, opts = gf["gains"], gf["mode"], dict(gf["options"])
         if a.mode and a.mode != mode:
             raise ValueError(f"--mode {a.mode} differs from the gains file's mode {mode}")

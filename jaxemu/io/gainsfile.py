@@ -5,6 +5,8 @@ evaluator, Monte-Carlo and every later command.
      "mode": "paper" | "literal" | "feedback",
      "gains": {k_coll, kd_coll, ki_coll, k_roll, kd_roll, ki_roll, d, d1},   exactly these 8
      "options": {simulate keyword: JSON value, ..., "learned": {...} (optional)},
+     "dims": 3 (only a 3-D file, docs/model.md section 14: "gains" then holds exactly the 15
+              `Gains3D` fields),
      ... anything else under other top-level keys (config, loss_history, checkpoint, ...)}
 
 so that `simulate(traj, Gains(**gains), params, mode=mode, **options)` reproduces the tuned
@@ -23,6 +25,7 @@ import jax
 import numpy as np
 
 from ..emulation.emulator import Gains
+from ..emulation.laws3d import Gains3D
 from ..core.jsonio import read_json, write_json_atomic
 from ..core.options import check_options
 from ..emulation.laws import MODES
@@ -76,15 +79,17 @@ def check_file_options(options: dict) -> dict:
 
 
 def gains_payload(mode: str, gains: Gains, options: dict, **extra) -> dict:
-    """The file's content: schema version, mode, the 8 gains, the simulate options, extras."""
+    """The file's content: schema version, mode, the 8 gains (15 and "dims": 3 for
+    `Gains3D`), the simulate options, extras."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     options = check_file_options(options)
-    clash = sorted(set(extra) & {"schema_version", "mode", "gains", "options"})
+    clash = sorted(set(extra) & {"schema_version", "mode", "gains", "options", "dims"})
     if clash:
         raise ValueError(f"extra keys {clash} would overwrite the gains file's own")
-    return {"schema_version": SCHEMA_VERSION, "mode": mode,
-            "gains": {k: float(v) for k, v in zip(Gains._fields, gains)},
+    dims = {"dims": 3} if isinstance(gains, Gains3D) else {}
+    return {"schema_version": SCHEMA_VERSION, "mode": mode, **dims,
+            "gains": {k: float(v) for k, v in zip(type(gains)._fields, gains)},
             "options": options, **extra}
 
 
@@ -110,18 +115,23 @@ def load_gains_file(path: str) -> dict:
     for key in ("gains", "mode"):
         if key not in payload:
             raise GainsFileError(f"gains file {path!r} has no {key!r} entry")
+    dims = payload.get("dims", 2)
+    if isinstance(dims, bool) or dims not in (2, 3):
+        raise GainsFileError(f"gains file {path!r}: dims must be 2 or 3, got {dims!r}")
+    cls = Gains3D if dims == 3 else Gains
     g = payload["gains"]
     if not isinstance(g, dict):
         raise GainsFileError(f"gains file {path!r}: gains must be an object")
-    missing = [k for k in Gains._fields if k not in g]
+    hint = ' (3-D gains: a 3-D file needs "dims": 3)' if dims == 2 and "k_pitch" in g else ""
+    missing = [k for k in cls._fields if k not in g]
     if missing:
-        raise GainsFileError(f"gains file {path!r}: gains lack {missing}")
-    extra = sorted(set(g) - set(Gains._fields))
+        raise GainsFileError(f"gains file {path!r}: gains lack {missing}{hint}")
+    extra = sorted(set(g) - set(cls._fields))
     if extra:
         raise GainsFileError(f"gains file {path!r}: unknown gains {extra}; exactly "
-                             f"{list(Gains._fields)}")
+                             f"{list(cls._fields)} for dims {dims}{hint}")
     vals = []
-    for k in Gains._fields:
+    for k in cls._fields:
         v = g[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise GainsFileError(f"gains file {path!r}: gain {k} must be a finite number, "
@@ -137,7 +147,7 @@ def load_gains_file(path: str) -> dict:
         check_file_options(options)
     except (ValueError, TypeError) as e:
         raise GainsFileError(f"gains file {path!r}: {e}") from None
-    return {**payload, "gains": Gains(*vals), "options": options,
+    return {**payload, "gains": cls(*vals), "options": options, "dims": dims,
             "schema_version": version}
 
 

@@ -127,11 +127,12 @@ def plot_margins(gains, params, report: dict, path: str, *, dt: float = 0.01,
                  title: str = "") -> str:
     """Bode (magnitude, phase) and Nyquist plots of the height and roll loops L(z) with the
     gain and phase margins, Ms and the crossovers marked. Writes a PNG to `path`."""
-    from ..analysis.stability import LOOPS, frequency_grid, loop_response
+    from ..analysis.stability import frequency_grid, loop_response, loops_of
     plt = pyplot()
     w = frequency_grid(dt, 3000, 1e-3)
-    fig, ax = plt.subplots(3, 2, figsize=(12, 12))
-    for j, loop in enumerate(LOOPS):
+    loops = loops_of(gains)           # the 3-D gains' four loops side by side
+    fig, ax = plt.subplots(3, len(loops), figsize=(6 * len(loops), 12), squeeze=False)
+    for j, loop in enumerate(loops):
         L = np.asarray(loop_response(gains, loop, params, w, dt=dt))
         m = report[loop]
         mag, ph = 20 * np.log10(np.abs(L)), np.degrees(np.unwrap(np.angle(L)))
@@ -147,7 +148,7 @@ def plot_margins(gains, params, report: dict, path: str, *, dt: float = 0.01,
         a0.set_ylabel("|L| [dB]")
         a1.set_ylabel("phase of L [deg]")
         a1.set_xlabel("frequency [rad/s] (dotted: Nyquist pi/dt)")
-        a0.set_title(f"({'ab'[j]}) {loop} loop" + ("" if m["stable"] else ": UNSTABLE"),
+        a0.set_title(f"({'abcdefgh'[j]}) {loop} loop" + ("" if m["stable"] else ": UNSTABLE"),
                      loc="left", fontsize=10)
         if m["stable"]:
             wgc, wpc = m["gain_crossover_rad_s"], m["phase_crossover_rad_s"]
@@ -180,7 +181,7 @@ def plot_margins(gains, params, report: dict, path: str, *, dt: float = 0.01,
         a2.set_aspect("equal")
         a2.set_xlabel("Re L")
         a2.set_ylabel("Im L")
-        a2.set_title(f"({'cd'[j]}) Nyquist, {loop} loop", loc="left", fontsize=10)
+        a2.set_title(f"({'abcdefgh'[len(loops) + j]}) Nyquist, {loop} loop", loc="left", fontsize=10)
         a2.grid(alpha=0.3)
         a2.legend(fontsize=8, loc="lower left")
     return save_figure(plt, fig, path, title)

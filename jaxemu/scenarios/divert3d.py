@@ -206,6 +206,15 @@ class DivertRanges3D:
                              f"distance {d:g} m, t_div = {t_div:g} s): {why}")
         return self
 
+    def to_dict(self) -> dict:
+        return {f.name: (list(v) if isinstance(v, tuple) else float(v))
+                for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DivertRanges3D":
+        return cls(**{k: (tuple(map(float, v)) if isinstance(v, list) else float(v))
+                      for k, v in d.items()})
+
 
 def divert3d_from_unit(u, r: DivertRanges3D, g_s: float = 9.81) -> DivertLanding3D:
     """The scenario at unit coordinates u = (u_tf, u_z0, u_tdiv, u_distance, u_bearing,
