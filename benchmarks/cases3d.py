@@ -1,0 +1,46 @@
+"""Random feasible 3-D landings of the default ranges as an evaluation CSV (docs/3d.md):
+
+    python -m benchmarks.cases3d [--n 200] [--seed 123] --out FILE.csv
+
+z0 ~ U(-300, -30) m, phi0, pitch0 ~ U(-pi/5, pi/5) rad, tf ~ U(8, 20) s (NumPy's
+default_rng(seed), drawn in that order), kept when 6|z0|/tf^2 <= 12 m/s^2, until n are kept;
+header z0,phi0,pitch0,tf for `python -m tuning.evaluate GAINS --cases FILE`.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+
+
+def draw(n: int, seed: int) -> list:
+    r = np.random.default_rng(seed)
+    rows = []
+    while len(rows) < n:
+        z0, phi0 = r.uniform(-300, -30), r.uniform(-math.pi / 5, math.pi / 5)
+        pitch0, tf = r.uniform(-math.pi / 5, math.pi / 5), r.uniform(8, 20)
+        if 6 * abs(z0) / tf**2 <= 12:
+            rows.append((z0, phi0, pitch0, tf))
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.cases3d",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=200, help="landings")
+    ap.add_argument("--seed", type=int, default=123, help="NumPy seed")
+    ap.add_argument("--out", required=True, help="CSV to write")
+    a = ap.parse_args(argv)
+    if a.n < 1:
+        ap.error("--n must be >= 1")
+    with open(a.out, "w") as f:
+        f.write("z0,phi0,pitch0,tf\n")
+        f.writelines(f"{z:.6f},{p:.6f},{q:.6f},{t:.6f}\n" for z, p, q, t in draw(a.n, a.seed))
+    print(f"wrote {a.out} ({a.n} landings)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
