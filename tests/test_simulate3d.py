@@ -50,8 +50,11 @@ def test_spacecraft_reference_replays_through_the_independent_plants(x64, mode, 
     its recorded thrusts and sticks, replayed through the independent plants, give its states
     (mars preset: a yaw-torque limit and thrusts clipped at 0)."""
     p = je.mars_params()
-    r = je.simulate(je.landing_trajectory_3d(*CASE), _gains(mode), p, mode=mode,
+    g = _gains(mode) if mode == "feedback" else je.default_gains_3d(mode)   # (D terms of
+    # _gains drive paper mode past pi/2 on the Mars preset: a replay of a failed run)
+    r = je.simulate(je.landing_trajectory_3d(*CASE), g, p, mode=mode,
                     inversion=inversion, reference="spacecraft")
+    assert int(r.status) == 0 and bool(np.all(np.isfinite(np.asarray(r.z_h))))
     thrust = np.stack([np.asarray(getattr(r, k)) for k in ("f1", "f2", "f3", "f4", "n_yaw")], 1)
     sticks = np.stack([np.asarray(getattr(r, k)) for k in STICKS], 1)
     xs0 = np.array([float(a[0]) for a in r.spacecraft])

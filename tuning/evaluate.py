@@ -198,7 +198,8 @@ def main(argv=None) -> int:
         print("  max|e_theta| {max_etheta:.4g} rad   max|e_psi| {max_epsi:.4g} rad   max|e_x| "
               "{max_ex:.4g} m   max horizontal {max_ehor:.4g} m".format(**summ))
     if "landed" in summ:
-        print("  landed {landed} of {n}   max |y_s(tf) - y1| {max_landing_miss_y:.3g} m   max "
+        miss = ("horizontal miss" if "max_etheta" in summ else "|y_s(tf) - y1|")
+        print(f"  landed {{landed}} of {{n}}   max {miss} {{max_landing_miss_y:.3g}} m   max "
               "touchdown speed {max_touchdown_speed:.3g} m/s".format(**summ) + _excluded(summ))
     writes = []
     if args.save_rollouts:

@@ -3,8 +3,9 @@ one scenario and the 3-D observers, registered as the simulator of 3-D scenarios
 `jaxemu.simulate(Trajectory3D, Gains3D, params)` needs no other name.
 
 Options the 3-D model does not have yet are refused before anything compiles: adapt (the
-planar estimators), a planar `Gains` or a planar stick-law object's two sticks (the law is
-called eagerly on shapes only, `jax.eval_shape`). track="position" (docs/model.md section 14.3)
+planar estimators), planar `Gains`, a controller that returns two thrusts (called eagerly on
+shapes only, `jax.eval_shape`); a law object returning two sticks is refused when traced
+(`laws3d.clip_sticks_3d`). track="position" (docs/model.md section 14.3)
 needs, as in the plane, reference="spacecraft", inversion="coupled" and a law that closes its
 loop on the helicopter (mode="feedback").
 """
