@@ -27,9 +27,15 @@ from tuning.optim import (GuardState, curvature_scales, from_theta, guarded_step
 from .common import write_results
 
 
+# smoke mode (CI): the small paper-mode problem of tests/test_tuning.py (4 landings of 3 s,
+# the same ranges and seed), whose curvature and value-and-grad programs the tests compile
+SMOKE_RANGES = dict(z0=(-25.0, -10.0), phi0=(-0.4, 0.4), tf=(3.0, 3.0))
+
+
 def run(steps: int, batch: int, maxfev: int, smoke: bool) -> dict:
+    extra = dict(ranges=je.Ranges(**SMOKE_RANGES), seed=3) if smoke else dict(seed=0)
     cfg = TuneConfig(mode="paper", steps=steps, batch=batch, options={"inversion": "coupled"},
-                       seed=0)
+                     **extra)
     params = je.paper_params()
     train = T.training_batch(cfg)
     st = T._static(cfg, train)
@@ -95,7 +101,7 @@ def main(argv=None) -> int:
     if a.float64:
         jax.config.update("jax_enable_x64", True)
     if a.smoke:
-        a.steps, a.batch, a.maxfev = 3, 2, 30
+        a.steps, a.batch, a.maxfev = 3, 4, 30
     r = run(a.steps, a.batch, a.maxfev, a.smoke)
     g, nm = r["gradient"], r["nelder_mead"]
     print(f"start loss {r['start_loss']:.4g}; gradient run: final loss {g['final_loss']:.4g} after "

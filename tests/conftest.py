@@ -9,12 +9,16 @@ import jaxemu as je
 
 # One persistent XLA compilation cache per test run, shared by the xdist workers and the CLI
 # subprocesses the tests start (many tests compile the same programs; the run id keeps runs
-# apart, so a run never reuses an earlier run's programs).
+# apart, so a run never reuses an earlier run's programs). Every program is written, however
+# short its compile: the small ones (eager jnp operations, ~0.05 s each, thousands of them)
+# are compiled again by the other worker and by every subprocess otherwise (measured: a
+# second run of two test files on a warm cache 53 s with the 0.5 s threshold, 37 s without).
 _run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
 _cache = os.path.join(tempfile.gettempdir(), f"jaxemu-test-xla-cache-{_run}")
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"      # the subprocesses too
 jax.config.update("jax_compilation_cache_dir", _cache)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def lapack_calls(hlo: str) -> list[str]:
@@ -43,3 +47,66 @@ def feasible_grid(nz=6, nphi=5, ntf=5, z=(-300.0, -30.0), phi=(-np.pi / 5, np.pi
     Z, P, T = Z.ravel(), P.ravel(), T.ravel()
     ok = 6 * np.abs(Z) / T**2 <= amax
     return Z[ok], P[ok], T[ok]
+
+
+# --------------------------------------------------------------- distribution over xdist workers
+
+#: Seconds each test module takes alone (measured on this 2-core machine, rounded): the
+#: order in which whole modules are handed to the workers, heaviest first. Only the order of
+#: the modules depends on it, never what runs; a module not listed counts 3 s a test.
+MODULE_SECONDS = {
+    "test_tuning.py": 150, "test_identification.py": 150, "test_divert.py": 120,
+    "test_campaign.py": 100, "test_tuning3d.py": 100, "test_golden.py": 95,
+    "test_simulate.py": 110, "test_adaptation.py": 75, "test_learned.py": 70,
+    "test_montecarlo.py": 50, "test_benchmarks.py": 60, "test_controller.py": 60,
+    "test_stability.py": 55, "test_simulate3d.py": 50, "test_divert3d.py": 45,
+    "test_cli.py": 45, "test_metrics.py": 35, "test_laws.py": 30, "test_linsolve.py": 25,
+    "test_engine.py": 25, "test_linear.py": 20, "test_helicopter3d.py": 17,
+    "test_emulator.py": 13, "test_metrics3d.py": 12, "test_spacecraft3d.py": 10,
+    "test_inversion3d.py": 10, "test_package.py": 4, "test_gainsfile.py": 2,
+    "test_helicopter.py": 4, "test_spacecraft.py": 4, "test_trajectory.py": 1,
+    "test_params.py": 1, "test_kinematics.py": 1, "test_cli_inputs.py": 1,
+    "test_jsonio.py": 1, "test_integrate.py": 1, "test_stability3d.py": 1,
+    "test_reference3d.py": 1, "test_montecarlo3d.py": 60,
+}
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """`-n N` (xdist's "load"): whole test modules go to one worker each, heaviest first, the
+    next one to whichever worker is free (longest-processing-time first: the workers end
+    within about the last module's time of each other). A module's tests then run in one
+    process: they share its jit caches (traced programs, compiled ones) and its
+    module-scoped fixtures, which per-test distribution ran again on every worker that got
+    one of its tests. With fewer modules than two a worker, tests are handed out one by one
+    (in collection order). JAXEMU_TEST_DIST=load restores xdist's per-test distribution; an
+    explicit --dist other than load is left to xdist."""
+    if config.getvalue("dist") != "load" or os.environ.get("JAXEMU_TEST_DIST") == "load":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class HeaviestModuleFirst(LoadFileScheduling):
+        per_test = False
+
+        def schedule(self):
+            if self.collection is None and self.registered_collections:
+                # fewer modules than two a worker (a run of one or two files): per test
+                files = {n.split("::", 1)[0] for n in
+                         next(iter(self.registered_collections.values()))}
+                self.per_test = len(files) < 2 * len(self.nodes)
+            super().schedule()
+
+        def _split_scope(self, nodeid):
+            return nodeid if self.per_test else super()._split_scope(nodeid)
+
+        def _weight(self, scope):
+            if self.per_test:
+                return 0.0                       # collection order
+            name = os.path.basename(scope)
+            return MODULE_SECONDS.get(name, 3.0 * len(self.workqueue[scope]))
+
+        def _assign_work_unit(self, node):
+            best = max(self.workqueue, key=self._weight)
+            self.workqueue.move_to_end(best, last=False)
+            super()._assign_work_unit(node)
+
+    return HeaviestModuleFirst(config, log)

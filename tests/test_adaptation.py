@@ -2,6 +2,7 @@
 plant's constants, projection, freezing, adapt="none" unchanged, the composed loop's
 margins, finite-difference gradients through the adaptive loop, drifting plants."""
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +49,13 @@ def _truth():
     return P.replace(z_w=P.z_w * 1.2, k_nl=P.k_nl * 0.93, act_b0=P.act_b0 * 1.05)
 
 
+@functools.lru_cache(maxsize=None)
+def _excited(n):
+    """`_fly` of the aggressive rolled landing (-250 m, 0.4 rad, 16 s) on `_truth()` with the
+    parameter estimator, n steps: flown (and compiled) once for the tests that read it."""
+    return _fly(je.landing_trajectory(-250.0, 0.4, 16.0), _truth(), P, "parameters", n)
+
+
 def test_parameter_estimates_converge_to_the_plant_constants():
     # constant plant, an excited flight: an aggressive rolled landing (6|z0|/tf^2 = 5.9 m/s^2:
     # the regressors theta cos phi, cos phi and v do not stay collinear), still air
@@ -92,7 +100,7 @@ def test_freezing_engages_on_a_hover_without_excitation():
     np.testing.assert_array_equal(np.asarray(a.R), 0.0)
     assert float(a.ex[3]) <= 1e-12 * float(a.ex[:3] @ a.ex[:3])
     # while the same law learns in an excited flight (the rule opens)
-    s3, _ = _fly(je.landing_trajectory(-250.0, 0.4, 16.0), _truth(), P, "parameters", 300)
+    s3, _ = _excited(300)
     assert float(jnp.max(jnp.abs(s3.emulator.adapt.R))) > 0
 
 
@@ -220,7 +228,7 @@ def test_the_composed_loop_with_the_estimator_free_matches_finite_differences_of
     from jaxemu.emulation.laws import FeedbackLaw
     from jaxemu.plants.helicopter import Sticks, helicopter_step
     from jaxemu.plants.spacecraft import SpacecraftState
-    s, _ = _fly(je.landing_trajectory(-250.0, 0.4, 16.0), _truth(), P, "parameters", 300)
+    s, _ = _excited(300)
     st, x_h = s.emulator, s.helicopter
     assert float(jnp.max(jnp.abs(st.adapt.R))) > 0 and float(jnp.max(jnp.abs(st.adapt.r - 1))) > 1e-3
     h0, dt = float(x_h.h), 0.01
@@ -302,12 +310,14 @@ def test_gradient_through_the_adaptive_loop_matches_finite_differences(adapt, le
                         observer=je.SaveMetrics(), **OPTS)
         return e.mse_ez + 1e-4 * e.mse_ephi
     x = (0.06, float(getattr(as_adapt_gains(None), leaf)))
-    grad = jax.jit(jax.grad(loss, argnums=(0, 1)))(*x)
+    # one program gives the gradient and the loss values the central differences take
+    vg = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
+    _, grad = vg(*x)
     for i in range(2):
         h = 1e-5 * abs(x[i])
         up = list(x); up[i] += h
         dn = list(x); dn[i] -= h
-        fd = (float(loss(*up)) - float(loss(*dn))) / (2 * h)
+        fd = (float(vg(*up)[0]) - float(vg(*dn)[0])) / (2 * h)
         np.testing.assert_allclose(float(grad[i]), fd, rtol=1e-4)
 
 

@@ -19,9 +19,19 @@ ENV = {**os.environ, "PYTHONPATH": ROOT}
 ARGS = ["--n", "48", "--seed", "5", "--chunk", "12"]
 
 
-def _mc(args, **kw):
-    return subprocess.run([sys.executable, "-m", "jaxemu.montecarlo", *args], cwd=ROOT,
-                          env=ENV, capture_output=True, text=True, timeout=300, **kw)
+def _mc_here(args, capsys):
+    """`python -m jaxemu.montecarlo ARGS` run in this process (its exit code and what it
+    printed): the same main and the same compiled program as the subprocess, without a fresh
+    interpreter, import and trace per call. The runs whose process matters (killed, several
+    processes joined by jax.distributed, the launcher) stay subprocesses."""
+    from jaxemu.cli.montecarlo import main
+    capsys.readouterr()
+    try:
+        rc = main(list(args))
+    except SystemExit as e:
+        rc = e.code
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(list(args), rc, out.out, out.err)
 
 
 def _launch(n, args):
@@ -43,8 +53,8 @@ def _summary(path):
     return d["summary"], d["worst"]
 
 
-def test_one_two_and_four_processes_give_identical_results(tmp_path):
-    plain = _mc(ARGS + ["--json", str(tmp_path / "plain.json")])
+def test_one_two_and_four_processes_give_identical_results(tmp_path, capsys):
+    plain = _mc_here(ARGS + ["--json", str(tmp_path / "plain.json")], capsys)
     assert plain.returncode == 0, plain.stderr[-2000:]
     ref = _summary(tmp_path / "plain.json")
     metrics = {}
@@ -61,7 +71,7 @@ def test_one_two_and_four_processes_give_identical_results(tmp_path):
             np.testing.assert_array_equal(metrics[n][k], metrics[1][k], err_msg=k)
 
 
-def test_a_killed_campaign_resumes_and_computes_only_the_missing_chunks(tmp_path):
+def test_a_killed_campaign_resumes_and_computes_only_the_missing_chunks(tmp_path, capsys):
     d = str(tmp_path / "camp")
     args = ["--n", "1200", "--seed", "2", "--chunk", "100", "--campaign", d]
     p = subprocess.Popen([sys.executable, "-m", "jaxemu.montecarlo", *args], cwd=ROOT, env=ENV,
@@ -73,21 +83,22 @@ def test_a_killed_campaign_resumes_and_computes_only_the_missing_chunks(tmp_path
     p.wait()
     done = [k for k in range(12) if C.read_chunk(C.chunk_path(d, k), k * 100, 100)]
     assert 2 <= len(done) < 12, done
-    r = _mc(args + ["--json", str(tmp_path / "resumed.json")])
+    r = _mc_here(args + ["--json", str(tmp_path / "resumed.json")], capsys)
     assert r.returncode == 0, r.stderr[-2000:]
     for k in range(12):
         said = "present, skipped" if k in done else "computed"
         assert f"chunk {k}: {said}" in r.stderr, (k, r.stderr[-2000:])
-    full = _mc(["--n", "1200", "--seed", "2", "--chunk", "100", "--json",
-                str(tmp_path / "full.json")])
+    full = _mc_here(["--n", "1200", "--seed", "2", "--chunk", "100", "--json",
+                     str(tmp_path / "full.json")], capsys)
     assert full.returncode == 0
     assert _summary(tmp_path / "resumed.json") == _summary(tmp_path / "full.json")
 
 
-def test_damaged_chunks_are_detected_and_recomputed(tmp_path):
+def test_damaged_chunks_are_detected_and_recomputed(tmp_path, capsys):
     """Chunk 1 with a flipped byte, chunk 2 truncated, chunk 3 a valid file of chunk 0."""
     d = str(tmp_path / "camp")
-    assert _mc(ARGS + ["--campaign", d, "--json", str(tmp_path / "a.json")]).returncode == 0
+    assert _mc_here(ARGS + ["--campaign", d, "--json", str(tmp_path / "a.json")],
+                    capsys).returncode == 0
     before = _results(d)
     raw = open(C.chunk_path(d, 1), "rb").read()
     i = len(raw) // 2
@@ -97,24 +108,29 @@ def test_damaged_chunks_are_detected_and_recomputed(tmp_path):
     open(C.chunk_path(d, 3), "wb").write(open(C.chunk_path(d, 0), "rb").read())
     for k in (1, 2, 3):
         assert C.read_chunk(C.chunk_path(d, k), 12 * k, 12) is None
-    r = _mc(ARGS + ["--campaign", d, "--json", str(tmp_path / "b.json")])
+    with pytest.warns(C.CampaignWarning) as caught:
+        r = _mc_here(ARGS + ["--campaign", d, "--json", str(tmp_path / "b.json")], capsys)
     assert r.returncode == 0
     assert "chunk 0: present, skipped" in r.stderr
     for k in (1, 2, 3):
         assert f"chunk {k}: damaged, recomputing" in r.stderr
-    assert "CampaignWarning" in r.stderr
+    # one CampaignWarning per damaged chunk, naming its file (in a subprocess they are
+    # printed to stderr; in this process pytest records them)
+    said = [str(w.message) for w in caught if issubclass(w.category, C.CampaignWarning)]
+    for k in (1, 2, 3):
+        assert any(C.chunk_path(d, k) in m for m in said), (k, said)
     for k, v in _results(d).items():
         np.testing.assert_array_equal(v, before[k])
     assert _summary(tmp_path / "a.json") == _summary(tmp_path / "b.json")
 
 
-def test_a_directory_made_with_other_arguments_is_refused(tmp_path):
+def test_a_directory_made_with_other_arguments_is_refused(tmp_path, capsys):
     d = str(tmp_path / "camp")
-    assert _mc(ARGS + ["--campaign", d]).returncode == 0
+    assert _mc_here(ARGS + ["--campaign", d], capsys).returncode == 0
     for other in (["--n", "48", "--seed", "6", "--chunk", "12"],
                   ["--n", "48", "--seed", "5", "--chunk", "8"],
                   ["--n", "48", "--seed", "5", "--chunk", "12", "--mode", "paper"]):
-        r = _mc(other + ["--campaign", d, "--json", str(tmp_path / "x.json")])
+        r = _mc_here(other + ["--campaign", d, "--json", str(tmp_path / "x.json")], capsys)
         assert r.returncode == 2 and "other arguments" in r.stderr
         assert not (tmp_path / "x.json").exists()
 
@@ -144,8 +160,11 @@ def test_launcher_bad_arguments_exit_2(argv):
 
 
 def test_several_processes_need_a_campaign(tmp_path):
-    r = _mc(["--n", "8", "--coordinator", "127.0.0.1:1", "--num-processes", "2",
-             "--process-id", "0"])
+    # a subprocess: were the check to come after jax.distributed.initialize, it must not
+    # start a coordinator in the test process
+    r = subprocess.run([sys.executable, "-m", "jaxemu.montecarlo", "--n", "8", "--coordinator",
+                        "127.0.0.1:1", "--num-processes", "2", "--process-id", "0"], cwd=ROOT,
+                       env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "--campaign" in r.stderr
 
 
@@ -254,7 +273,7 @@ def _alive(pid: int) -> bool:
 
 
 def test_the_launcher_stops_the_others_when_one_dies_and_a_rerun_completes_identically(
-        tmp_path):
+        tmp_path, capsys):
     """A 2-process launcher campaign whose process 1 is SIGKILLed once its first chunk file is
     written (process 0 then waits for process 1's other 31): the launcher stops process 0
     and exits non-zero within STOP_S, writing no summary; rerunning the same command computes
@@ -302,7 +321,7 @@ def test_the_launcher_stops_the_others_when_one_dies_and_a_rerun_completes_ident
     for i in range(64):
         said = "present, skipped" if i in done else "computed"
         assert f"chunk {i}: {said}" in r.stderr, (i, r.stderr[-3000:])
-    plain = _mc(KILL_ARGS + ["--json", str(tmp_path / "plain.json")])
+    plain = _mc_here(KILL_ARGS + ["--json", str(tmp_path / "plain.json")], capsys)
     assert plain.returncode == 0, plain.stderr[-2000:]
     assert _summary(tmp_path / "rerun.json") == _summary(tmp_path / "plain.json")
     # the launcher stops the survivor promptly (SIGKILL after its grace) and exits non-zero

@@ -170,6 +170,7 @@ def test_recorded_thrusts_and_sticks_replay_through_numpy_plants(x64, params):
     ld = je.divert_landing(np.array([-100.0, -40.0]), np.array([20.0, 12.0]),
                            np.array([45.0, -10.0]), np.array([7.0, 0.0]), np.array([0.1, 0.0]))
     r = je.simulate(ld, G, params, **POS)
+    rec = {k: np.asarray(getattr(r, k)) for k in ("f1", "f2", "delta_coll", "delta_roll")}
     for i in range(2):
         n = int(round(float(ld.tf[i]) / 0.01))
         xs = np.array([-float(ld.z0[i]), 0, float(ld.phi0[i]), 0, 0, 0])[:, None]
@@ -178,8 +179,8 @@ def test_recorded_thrusts_and_sticks_replay_through_numpy_plants(x64, params):
         hist = [(xs, xh)]
         for k in range(n):
             u = lambda a: np.array([float(a[i, k])])
-            xs = _rk4(_f_spacecraft, xs, u(r.f1), u(r.f2), params, 0.01)
-            xh = _rk4(_f_helicopter, xh, u(r.delta_coll), u(r.delta_roll), params, 0.01)
+            xs = _rk4(_f_spacecraft, xs, u(rec["f1"]), u(rec["f2"]), params, 0.01)
+            xh = _rk4(_f_helicopter, xh, u(rec["delta_coll"]), u(rec["delta_roll"]), params, 0.01)
             hist.append((xs, xh))
         got = {"z_s": [-s[0, 0] for s, _ in hist], "y_s": [s[4, 0] for s, _ in hist],
                "phi_s": [s[2, 0] for s, _ in hist], "z_h": [-h[0, 0] for _, h in hist],
@@ -190,7 +191,7 @@ def test_recorded_thrusts_and_sticks_replay_through_numpy_plants(x64, params):
 
 
 def test_position_weight_zero_is_attitude_tracking(x64, params):
-    ld = je.divert_landing(-60.0, 14.0, 20.0, 4.0)
+    ld = je.divert_landing(-80.0, 16.0, 20.0, 4.0)      # 1600 steps: the program of the tests above
     att = je.simulate(ld, G, params, mode="feedback", reference="spacecraft",
                       inversion="coupled")
     w0 = je.simulate(ld, G, params, **POS, track_weight=0.0)
@@ -205,8 +206,10 @@ def test_gradients_of_a_divert_loss_match_central_differences(x64, params):
     def loss(g, lg):
         e = je.streaming_errors(ld, g, params, **POS, lateral_gains=lg)
         return e.mse_ez + e.mse_ey
-    f = jax.jit(loss)
-    gg, gl = jax.grad(loss, argnums=(0, 1))(G, lat)
+    # one program gives the gradient and the loss values the central differences take
+    vg = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
+    f = lambda g, lg: vg(g, lg)[0]
+    gg, gl = vg(G, lat)[1]
     for name in ("k_coll", "kd_coll", "k_roll", "kd_roll", "ki_roll"):
         h = 1e-6 * abs(getattr(G, name))
         fd = (f(G._replace(**{name: getattr(G, name) + h}), lat)

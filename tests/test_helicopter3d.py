@@ -223,6 +223,7 @@ def test_batches_and_differentiates(params):
 
     th = jax.vmap(lambda h: final_pitch(64.0, h))(jnp.array([30.0, 60.0, 90.0]))
     assert th.shape == (3,) and float(jnp.ptp(th)) == 0.0 and float(th[0]) > 0
-    g = float(jax.grad(final_pitch)(64.0, 50.0))
-    fd = (float(final_pitch(65.0, 50.0)) - float(final_pitch(63.0, 50.0))) / 2.0
+    vg = jax.jit(jax.value_and_grad(final_pitch))    # the gradient and the values, one program
+    g = float(vg(64.0, 50.0)[1])
+    fd = (float(vg(65.0, 50.0)[0]) - float(vg(63.0, 50.0)[0])) / 2.0
     assert g > 0 and g == pytest.approx(fd, rel=1e-2)

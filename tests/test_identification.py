@@ -161,9 +161,12 @@ def test_the_output_error_gradient_matches_central_differences(x64):
     seg = prepare_segments(logs, P0, dt=0.01, segment=2.0)
     sig = jnp.asarray([0.02, 0.002, 0.02, 0.002])
     xi = jnp.zeros((seg.x_init.shape[0], 8))
-    loss = jax.jit(lambda u: jnp.sum(output_error(u, xi, seg, P0, DEFAULT_FREE, sig, 1e3) ** 2))
+    # one program gives the gradient and the loss values the central differences take
+    vg = jax.jit(jax.value_and_grad(
+        lambda u: jnp.sum(output_error(u, xi, seg, P0, DEFAULT_FREE, sig, 1e3) ** 2)))
+    loss = lambda u: vg(u)[0]
     u0 = jnp.full(8, 0.05)
-    g = jax.grad(loss)(u0)
+    g = vg(u0)[1]
     for i in range(8):
         h = 1e-6
         e = jnp.zeros(8).at[i].set(h)

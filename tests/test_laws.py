@@ -94,9 +94,10 @@ def test_the_gradient_reaches_a_laws_own_numbers(x64, params):
         law = UserPID(kp, FB.kd_coll, FB.ki_coll, FB.k_roll, FB.kd_roll, FB.ki_roll)
         return je.streaming_errors(tr, None, params, mode=law).rms_ez
 
-    g = jax.grad(f)(0.1)
+    vg = jax.jit(jax.value_and_grad(f))       # the gradient and the values, one program
+    g = vg(0.1)[1]
     h = 1e-5
-    fd = (f(0.1 + h) - f(0.1 - h)) / (2 * h)
+    fd = (vg(0.1 + h)[0] - vg(0.1 - h)[0]) / (2 * h)
     assert float(g) == pytest.approx(float(fd), rel=1e-5)
     assert abs(float(g)) > 0
 

@@ -14,12 +14,15 @@ from jaxemu.cli.montecarlo import main
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHORT = ScenarioDist(z0=(-40.0, -15.0), tf=(3.0, 4.0))     # 400-step scenarios: fast tests
 G = je.default_gains("feedback")
+# the chunk of the float32 SHORT runs below (and of the 1-vs-4-devices script): one compiled
+# chunk program serves them all (a chunk's results do not depend on its size: tested first)
+CHUNK = 12
 
 
 def test_same_seed_same_summary_and_chunk_does_not_matter():
     a = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=40)
     b = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=40)
-    c = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=16)   # 3 chunks, padded
+    c = monte_carlo(jax.random.PRNGKey(7), 40, G, dist=SHORT, chunk=CHUNK)  # 4, padded
     assert a.summary == b.summary
     for k in a.metrics:
         np.testing.assert_array_equal(a.metrics[k], c.metrics[k], err_msg=k)
@@ -28,7 +31,7 @@ def test_same_seed_same_summary_and_chunk_does_not_matter():
     d = monte_carlo(jax.random.PRNGKey(8), 40, G, dist=SHORT)
     assert d.summary != a.summary
     # two "hosts" sharing the stream: scenarios 24..39 equal the tail of the single run
-    e = monte_carlo(jax.random.PRNGKey(7), 16, G, dist=SHORT, first=24)
+    e = monte_carlo(jax.random.PRNGKey(7), 16, G, dist=SHORT, first=24, chunk=CHUNK)
     for k in a.metrics:
         np.testing.assert_array_equal(e.metrics[k], a.metrics[k][24:], err_msg=k)
 
@@ -58,8 +61,9 @@ def test_zero_spread_reproduces_simulate(x64):
 def test_uncertainty_and_gusts_change_the_error():
     nominal = SHORT.replace(c_atm=0.0, m_h=0.0, z_w=0.0, k12=0.0, k13=0.0, act_a0=0.0,
                             gust_w=0.0, gust_v=0.0)
-    a = monte_carlo(jax.random.PRNGKey(2), 64, G, dist=nominal)
-    b = monte_carlo(jax.random.PRNGKey(2), 64, G, dist=SHORT.replace(gust_w=1.0, noise_h=0.01))
+    a = monte_carlo(jax.random.PRNGKey(2), 64, G, dist=nominal, chunk=CHUNK)
+    b = monte_carlo(jax.random.PRNGKey(2), 64, G, dist=SHORT.replace(gust_w=1.0, noise_h=0.01),
+                    chunk=CHUNK)
     assert b.summary["max_ez"]["p90"] > a.summary["max_ez"]["p90"]
     m = b.inputs["m_h"]
     assert m.min() >= 15 * 0.9 - 1e-5 and m.max() <= 15 * 1.1 + 1e-5 and m.std() > 0.3
@@ -67,8 +71,9 @@ def test_uncertainty_and_gusts_change_the_error():
 
 def test_drift_draws_within_its_ranges_and_changes_the_error():
     from jaxemu import DriftRanges
-    a = monte_carlo(jax.random.PRNGKey(2), 32, G, dist=SHORT)
-    b = monte_carlo(jax.random.PRNGKey(2), 32, G, dist=SHORT, drift=DriftRanges(0.05, 0.05))
+    a = monte_carlo(jax.random.PRNGKey(2), 32, G, dist=SHORT, chunk=CHUNK)
+    b = monte_carlo(jax.random.PRNGKey(2), 32, G, dist=SHORT, drift=DriftRanges(0.05, 0.05),
+                    chunk=CHUNK)
     c, s = b.inputs["c_atm_drift"], b.inputs["thrust_sag"]
     assert np.all(np.abs(c) <= 0.05) and np.all((s >= 0) & (s <= 0.05)) and c.std() > 0.01
     assert b.info["drift"] == {"c_atm": 0.05, "sag": 0.05} and a.info["drift"] is None
@@ -114,14 +119,21 @@ _SCRIPT = """
 import json, jax, jaxemu as je
 from jaxemu.montecarlo import monte_carlo, ScenarioDist
 r = monte_carlo(jax.random.PRNGKey(5), 24, je.default_gains("feedback"),
-                dist=ScenarioDist(z0=(-40.0, -15.0), tf=(3.0, 4.0)), chunk=12)
+                dist=ScenarioDist(z0=(-40.0, -15.0), tf=(3.0, 4.0)), chunk=%d)
 print(json.dumps({"devices": r.info["devices"], "m": {k: v.tolist() for k, v in r.metrics.items()}}))
-"""
+""" % CHUNK
 
 
 def test_one_and_four_host_devices_give_identical_results():
     outs = []
     for count in (1, 4):
+        if count == 1 and jax.local_device_count() == 1:
+            # this process has the one host device: the script's run, here (no interpreter
+            # start; its chunk program is the tests' above)
+            r = monte_carlo(jax.random.PRNGKey(5), 24, G, dist=SHORT, chunk=CHUNK)
+            outs.append(json.loads(json.dumps({"devices": r.info["devices"], "m": {
+                k: v.tolist() for k, v in r.metrics.items()}})))
+            continue
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}",
                "PYTHONPATH": ROOT}
         r = subprocess.run([sys.executable, "-c", _SCRIPT], env=env, capture_output=True,

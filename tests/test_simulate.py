@@ -1,3 +1,5 @@
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -61,13 +63,22 @@ GRAD_CASES = {
 }
 
 
+@functools.partial(jax.jit, static_argnames="mode")
+def _loss_and_grads(g, p, tr, mode):
+    """(loss, (d/d gains, d/d params)) of a 300-step rollout along `tr`: one program per mode
+    serves the gradient and every central difference of both tests below (the differences
+    read its value)."""
+    f = lambda g, p: _loss(je.simulate(tr, g, p, mode=mode, n_steps=300))
+    return jax.value_and_grad(f, argnums=(0, 1))(g, p)
+
+
 @pytest.mark.parametrize("mode", ["paper", "feedback"])
 def test_gradient_wrt_gains_matches_central_differences(x64, params, mode):
     tr = je.landing_trajectory(-15.0, 0.3, 3.0)
     g0 = GRAD_CASES[mode]
-    f = jax.jit(lambda g: _loss(je.simulate(tr, g, params, mode=mode, n_steps=300)))
+    f = lambda g: _loss_and_grads(g, params, tr, mode)[0]
     assert not bool(je.simulate(tr, g0, params, mode=mode).saturated.any())
-    grad = jax.grad(f)(g0)
+    grad = _loss_and_grads(g0, params, tr, mode)[1][0]
     for i, name in enumerate(je.Gains._fields):
         h = 1e-6 * max(abs(g0[i]), 1e-2)
         up, dn = g0._replace(**{name: g0[i] + h}), g0._replace(**{name: g0[i] - h})
@@ -79,8 +90,8 @@ def test_gradient_wrt_gains_matches_central_differences(x64, params, mode):
 def test_gradient_wrt_params_matches_central_differences(x64, params, name):
     tr = je.landing_trajectory(-15.0, 0.3, 3.0)
     g = GRAD_CASES["feedback"]
-    f = jax.jit(lambda p: _loss(je.simulate(tr, g, p, mode="feedback", n_steps=300)))
-    grad = getattr(jax.grad(f)(params), name)
+    f = lambda p: _loss_and_grads(g, p, tr, "feedback")[0]
+    grad = getattr(_loss_and_grads(g, params, tr, "feedback")[1][1], name)
     v = getattr(params, name)
     h = 1e-6 * abs(v)
     fd = (f(params.replace(**{name: v + h})) - f(params.replace(**{name: v - h}))) / (2 * h)
@@ -151,7 +162,7 @@ def test_feedback_default_gains_meet_half_metre_on_the_grid(params):
 
 
 def test_batch_of_different_durations_matches_single_runs(params):
-    tf = np.array([8.0, 12.5, 20.0])
+    tf = np.array([10.0, 12.5, 20.0])          # 10 s: the one-trajectory program of trial 1
     batch = je.simulate(je.landing_trajectory(-100.0, 0.2, tf), je.default_gains("feedback"),
                         params, mode="feedback")
     assert batch.t.shape == (3, 2001)
@@ -188,8 +199,9 @@ def test_checkpointed_rollout_equals_plain_with_same_gradient(x64, params):
     tr = je.landing_trajectory(-15.0, 0.3, 3.0)
     g = GRAD_CASES["feedback"]
     f = lambda g, c: _loss(je.simulate(tr, g, params, mode="feedback", checkpoint=c))
-    assert float(f(g, 70)) == pytest.approx(float(f(g, None)), rel=1e-12)
-    ga, gb = jax.grad(f)(g, 70), jax.grad(f)(g, None)
+    vg = jax.jit(jax.value_and_grad(f), static_argnums=1)     # value and gradient, one program
+    (fa, ga), (fb, gb) = vg(g, 70), vg(g, None)
+    assert float(fa) == pytest.approx(float(fb), rel=1e-12)
     np.testing.assert_allclose(np.array(ga), np.array(gb), rtol=1e-9)
 
 
@@ -245,12 +257,20 @@ def test_spacecraft_reference_option_removes_the_guidance_deviation(params, mode
 def test_streaming_errors_equal_tracking_errors_and_differentiate(x64, params, mode):
     tr = je.landing_trajectory(np.array([-15.0, -25.0]), np.array([0.3, -0.2]), np.array([3.0, 2.5]))
     g = GRAD_CASES[mode]
-    full = je.tracking_errors(je.simulate(tr, g, params, mode=mode))
-    st = je.streaming_errors(tr, g, params, mode=mode)
+    # each path's errors and the gradient of its loss from one program (value_and_grad with
+    # the errors as aux): the stored rollout's tracking_errors, streaming_errors, and
+    # streaming_errors with checkpoint=37
+    full_e = lambda g: je.tracking_errors(je.simulate(tr, g, params, mode=mode))
+    st_e = lambda g, c: je.streaming_errors(tr, g, params, mode=mode, checkpoint=c)
+    vg_full = jax.jit(jax.value_and_grad(lambda g: (jnp.sum(full_e(g).rms_ez ** 2), full_e(g)),
+                                         has_aux=True))
+    vg_st = jax.jit(jax.value_and_grad(lambda g, c: (jnp.sum(st_e(g, c).mse_ez), st_e(g, c)),
+                                       has_aux=True), static_argnums=1)
+    (_, full), ga = vg_full(g)
+    (_, st), gb = vg_st(g, None)
+    (_, st37), gc = vg_st(g, 37)
     for k in full._fields:
         np.testing.assert_allclose(getattr(st, k), getattr(full, k), rtol=1e-12, err_msg=k)
-    f_full = lambda g: jnp.sum(je.tracking_errors(je.simulate(tr, g, params, mode=mode)).rms_ez ** 2)
-    f_st = lambda g, c: jnp.sum(je.streaming_errors(tr, g, params, mode=mode, checkpoint=c).mse_ez)
-    ga, gb, gc = jax.grad(f_full)(g), jax.grad(f_st)(g, None), jax.grad(f_st)(g, 37)
+        np.testing.assert_allclose(getattr(st37, k), getattr(full, k), rtol=1e-12, err_msg=k)
     np.testing.assert_allclose(np.array(gb), np.array(ga), rtol=1e-9)
     np.testing.assert_allclose(np.array(gc), np.array(ga), rtol=1e-9)

@@ -79,9 +79,12 @@ def test_the_penalty_is_zero_when_met_and_its_gradient_matches_differences(x64, 
     met = R.MarginRequirements(6.0, 30.0, 2.5, 0.05)
     assert float(R.margin_penalty(g, params, met)) == 0.0
     req = R.MarginRequirements(6.0, 45.0, 1.8, 0.05)
-    f = jax.jit(lambda g: R.margin_penalty(g, params, req, height_scales=(1.0, 0.8)))
+    # one program gives the gradient and the penalty values the central differences take
+    vg = jax.jit(jax.value_and_grad(
+        lambda g: R.margin_penalty(g, params, req, height_scales=(1.0, 0.8))))
+    f = lambda g: vg(g)[0]
     assert float(f(g)) > 0
-    grad = jax.grad(f)(g)
+    grad = vg(g)[1]
     for name in ("k_coll", "kd_coll", "ki_coll"):
         h = 1e-6 * abs(getattr(g, name))
         fd = (f(g._replace(**{name: getattr(g, name) + h}))

@@ -17,10 +17,18 @@ from tuning.tune import TuneConfig, main, tune
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = Ranges(z0=(-25.0, -10.0), phi0=(-0.4, 0.4), tf=(3.0, 3.0))
+# The small tuning runs share one problem: paper mode, 4 landings of SMALL, the coupled
+# inversion (the command line's default), so that the in-process runs and the command-line
+# runs (SMALL_ARGV, also in a subprocess, served by the per-run compile cache) compile the
+# same value-and-grad and curvature programs once.
+SMALL_OPTIONS = {"inversion": "coupled"}
+SMALL_ARGV = ["--batch", "4", "--z0", "-25", "-10", "--phi0", "-0.4", "0.4", "--tf", "3", "3",
+              "--seed", "3"]
 
 
 def _cfg(**kw):
-    base = dict(mode="paper", steps=6, batch=4, ranges=SMALL, checkpoint_every=2, seed=3)
+    base = dict(mode="paper", steps=6, batch=4, ranges=SMALL, checkpoint_every=2, seed=3,
+                options=SMALL_OPTIONS)
     base.update(kw)
     return TuneConfig(**base)
 
@@ -184,8 +192,7 @@ def test_cli_help_and_a_three_step_run(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "--protocol" in r.stdout and "--resume" in r.stdout
     out = tmp_path / "g.json"
-    rc = main(["--steps", "3", "--batch", "3", "--z0", "-25", "-10", "--tf", "3", "3",
-               "--out", str(out), "--no-progress"])
+    rc = main(["--steps", "3", *SMALL_ARGV, "--out", str(out), "--no-progress"])
     assert rc == 0
     p = json.load(open(out))
     assert len(p["loss_history"]) == 3 and "evaluation" in p
@@ -207,7 +214,7 @@ def test_cli_bad_arguments_exit_2(argv, capsys):
 @pytest.mark.parametrize("robust", ["mean", "cvar"])
 def test_robust_tuning_draws_a_fresh_uncertain_batch_and_resumes_exactly(tmp_path, robust):
     from tuning.tune import robust_batch
-    cfg = _cfg(mode="feedback", steps=4, robust=robust, alpha=0.5)
+    cfg = _cfg(mode="feedback", steps=4, robust=robust, alpha=0.5, options={})
     p = je.paper_params()
     (t1, (pl1, _)), (t2, (pl2, _)) = robust_batch(cfg, 1, p), robust_batch(cfg, 2, p)
     assert not np.array_equal(np.asarray(t1.z0), np.asarray(t2.z0))
@@ -232,10 +239,10 @@ def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):
     import time
     out = tmp_path / "g.json"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tuning.tune", "--steps", "100000", "--batch", "3", "--z0", "-25",
-         "-10", "--tf", "3", "3", "--checkpoint-every", "5", "--out", str(out),
-         "--no-progress", "--no-report"], cwd=ROOT, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": ROOT})
+        [sys.executable, "-m", "tuning.tune", "--steps", "100000", *SMALL_ARGV,
+         "--checkpoint-every", "5", "--out", str(out), "--no-progress", "--no-report"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONPATH": ROOT})
     deadline = time.time() + 180
     while time.time() < deadline and not out.exists():   # first checkpoint after 5 steps
         time.sleep(0.2)
@@ -253,8 +260,7 @@ def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):
 
 def test_resume_with_a_different_option_says_so(tmp_path, capsys):
     out = str(tmp_path / "g.json")
-    argv = ["--steps", "2", "--batch", "2", "--z0", "-8", "-4", "--tf", "2", "2", "--out", out,
-            "--no-progress", "--no-report"]
+    argv = ["--steps", "2", *SMALL_ARGV, "--out", out, "--no-progress", "--no-report"]
     assert main(argv) == 0
     capsys.readouterr()
     assert main(["--resume", "--out", out, "--steps", "5", "--no-progress", "--no-report"]) == 2
