@@ -25,7 +25,7 @@ def test_desired_inversion_against_finite_differences(x64, params, inversion):
         return thrust_reference_3d(hd.dh, hd.d2h, tilt, params, inversion)
 
     eps = 1e-4
-    th, gamma = theta(t)
+    th, _ = theta(t)
     d1 = (theta(t + eps)[0] - theta(t - eps)[0]) / (2 * eps)
     d2 = (theta(t + eps)[0] - 2 * th + theta(t - eps)[0]) / eps**2
     p = params
@@ -34,15 +34,22 @@ def test_desired_inversion_against_finite_differences(x64, params, inversion):
     # the desired lines have no curvature: roll and pitch sticks hold the damping's rate
     np.testing.assert_allclose(roll, p.k13 * (-TRAJ[1] / TRAJ[3]) / p.k12, rtol=1e-12)
     np.testing.assert_allclose(pitch, p.k15 * (-TRAJ[2] / TRAJ[3]) / p.k14, rtol=1e-12)
-    # yaw: the tail rotor cancels the main rotor's torque reaction at the reference thrust
-    np.testing.assert_allclose(p.k16 * yaw + p.k_qz * (gamma - p.m_h * p.g_h), 0.0, atol=1e-12)
+    # yaw: the tail rotor cancels the main rotor's torque reaction at the reference thrust,
+    # Gamma_ref written out from the desired height (section 14's formula, not the returned one)
+    hd = tr.height(t)
+    tilt = jnp.cos(tr.roll(t).phi) * jnp.cos(tr.pitch(t).theta)
+    gamma_ref = p.m_h * (p.g_h + hd.d2h - p.z_w * hd.dh) / (tilt if inversion == "coupled" else 1)
+    assert float(jnp.ptp(gamma_ref)) > 1.0              # the thrust (so the yaw stick) varies
+    np.testing.assert_allclose(yaw, -p.k_qz * (gamma_ref - p.m_h * p.g_h) / p.k16, rtol=1e-12,
+                               atol=1e-15)
     if inversion == "coupled":
         # the rotor thrust of Eq. 7 at theta_ref, tilted by the desired roll and pitch, gives
         # the helicopter the desired vertical acceleration (section 14's heave equation)
-        hd = tr.height(t)
-        tilt = jnp.cos(tr.roll(t).phi) * jnp.cos(tr.pitch(t).theta)
         up = je.rotor_thrust(th, p) * tilt / p.m_h - p.g_h + p.z_w * hd.dh
         np.testing.assert_allclose(up, hd.d2h, rtol=1e-9, atol=1e-9)
+        # and the helicopter's yaw rate equation at that rotor thrust (Eq. 7) stays at rest
+        rdot = p.k16 * yaw + p.k_qz * (je.rotor_thrust(th, p) - p.m_h * p.g_h)
+        np.testing.assert_allclose(rdot, 0.0, atol=1e-9)
 
 
 def _closed_loop_solution(params, tr):
@@ -91,7 +98,8 @@ def test_spacecraft_inversion_against_the_integrated_motion(x64, params, inversi
     for k, stick, damp, eff in ((9, roll, p.k13, p.k12), (10, pitch, p.k15, p.k14)):
         rate = _derivs(tau, xs[k], t0, 1)[1]
         assert -damp * x0[k] + eff * float(stick) == pytest.approx(rate, rel=1e-6, abs=1e-8)
-    gamma = float(thrust_reference_3d(-x0[5], -rhs(t0, x0)[5], np.cos(x0[6]) * np.cos(x0[7]),
-                                      params, inversion)[1])
+    # Gamma_ref of section 14 written out at the spacecraft's state (its vertical motion)
+    tilt0 = np.cos(x0[6]) * np.cos(x0[7]) if inversion == "coupled" else 1.0
+    gamma = p.m_h * (p.g_h - rhs(t0, x0)[5] + p.z_w * x0[5]) / tilt0
     rdot = -p.k17 * x0[11] + p.k16 * float(yaw) + p.k_qz * (gamma - p.m_h * p.g_h)
     assert rdot == pytest.approx(_derivs(tau, xs[11], t0, 1)[1], rel=1e-6, abs=1e-8)

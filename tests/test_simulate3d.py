@@ -59,6 +59,10 @@ def test_spacecraft_reference_replays_through_the_independent_plants(x64, mode, 
     sticks = np.stack([np.asarray(getattr(r, k)) for k in STICKS], 1)
     xs0 = np.array([float(a[0]) for a in r.spacecraft])
     xh0 = np.array([float(a[0]) for a in r.helicopter])
+    # the Mars preset's thrust floor binds (thrusts clipped at f_min = 0 N on most steps: the
+    # replay covers the clipped inputs, which the law and the emulator's integrals saw)
+    assert np.sum(thrust[:, :4] <= p.f_min) > 100 and np.all(thrust[:, :4] >= p.f_min)
+    assert np.all(np.abs(thrust[:, 4]) <= p.n_max)
     xs, xh = replay_3d(xs0, xh0, thrust, sticks, spec_params_3d("mars"))
     np.testing.assert_allclose(np.stack([np.asarray(a) for a in r.spacecraft], 1), xs, atol=1e-9)
     np.testing.assert_allclose(np.stack([np.asarray(a) for a in r.helicopter], 1), xh, atol=1e-9)
@@ -170,6 +174,15 @@ def test_user_controllers_plain_and_stateful(x64, params):
     assert 0 < float(jnp.max(jnp.abs(held.z_s - base.z_s))) < 1.0
 
 
+@je.component
+class TwoSticks(HalfFeedback):
+    """A 3-D law that returns only the collective and roll sticks."""
+
+    def step(self, state, obs):
+        state, sticks = super().step(state, obs)
+        return state, sticks[:2]
+
+
 @pytest.mark.parametrize("call, err, match", [
     (lambda p: je.simulate(je.landing_trajectory_3d(*CASE), je.default_gains("paper"), p),
      TypeError, r"Gains3D.*planar gains"),
@@ -185,7 +198,57 @@ def test_user_controllers_plain_and_stateful(x64, params):
      r"\(F1, F2, F3, F4, N\), got 2"),
     (lambda p: je.simulate(je.landing_trajectory_3d(*CASE), je.default_gains_3d("paper"), p,
                            mode="paperr"), ValueError, "3-D stick laws"),
+    (lambda p: je.simulate(je.landing_trajectory_3d(*CASE), None, p,
+                           mode=je.FeedbackLaw(je.default_gains("feedback"))), ValueError,
+     "FeedbackLaw does not read a 3-D stick-law input"),
+    (lambda p: je.simulate(je.landing_trajectory_3d(*CASE), None, p,
+                           mode=TwoSticks(je.default_gains_3d("feedback"))), ValueError,
+     "four sticks.*got 2"),
 ])
 def test_bad_3d_input_is_refused_before_compiling(params, call, err, match):
     with pytest.raises(err, match=match):
         call(params)
+
+
+
+def test_gusts_and_noise_reach_the_3d_loop_as_documented(x64):
+    """A 3-D feedback landing with gusts and sensor noise: its recorded thrusts and sticks,
+    replayed through the independent plants (tests/_reference3d.py) with the gust sequence of
+    the same key added as the wind in the helicopter's drag (model section 14: vertical gust
+    w up, lateral gust v east, north gust 0; drag on the air-relative velocity), give its
+    states; the spacecraft feels no gust; the noise reaches the law only (not the plant)."""
+    p = je.mars_params()
+    d = je.GustsAndNoise(1.5, 0.5, 0.4, 0.01, 0.002)
+    g = _gains("feedback")
+    key = jax.random.PRNGKey(4)
+    tr = je.landing_trajectory_3d(*CASE)
+    r = je.simulate(tr, g, p, mode="feedback", disturbance=d, key=key)
+    calm = je.simulate(tr, g, p, mode="feedback")
+    assert int(r.status) == 0
+    n = r.t.shape[0] - 1
+    # the gust sequence of the same key, from the disturbance component alone
+    state, winds = d.init(key, p), []
+    for k in range(n):
+        state, sample = d.step(state, k, p)
+        winds.append((float(sample.wind.w), float(sample.wind.v)))
+    winds = np.array(winds)
+    assert np.std(winds[:, 0]) > 0.1 and np.std(winds[:, 1]) > 0.1
+    P = spec_params_3d("mars")
+    thrust = np.stack([np.asarray(getattr(r, k)) for k in ("f1", "f2", "f3", "f4", "n_yaw")], 1)
+    sticks = np.stack([np.asarray(getattr(r, k)) for k in STICKS], 1)
+    xh = np.array([float(a[0]) for a in r.helicopter])
+    from _reference3d import helicopter3d_rhs, rk4
+    drag = np.array([P["x_u"], P["y_v"], P["z_w"]])
+    for k in range(n):
+        wind = np.array([0.0, winds[k, 1], -winds[k, 0]])          # north, east, down
+        f = lambda x, u, P: helicopter3d_rhs(x, u, P) - np.concatenate(
+            [np.zeros(3), drag * wind, np.zeros(8)])
+        xh = rk4(f, xh, sticks[k], P, 0.01)
+        np.testing.assert_allclose(xh, [float(a[k + 1]) for a in r.helicopter], rtol=0,
+                                   atol=1e-9, err_msg=f"step {k + 1}")
+    xs, _ = replay_3d([float(a[0]) for a in r.spacecraft], xh, thrust, sticks, P)
+    np.testing.assert_allclose(xs[:, 2], np.asarray(r.z_s), rtol=0, atol=1e-9)
+    # the gusts moved the helicopter away from the calm flight, and through the law the
+    # spacecraft's thrusts are its own (no gust on the spacecraft: same thrusts as calm)
+    assert float(np.max(np.abs(np.asarray(r.y_h) - np.asarray(calm.y_h)))) > 0.01
+    np.testing.assert_allclose(r.f1, calm.f1, rtol=1e-12, atol=1e-9)

@@ -4,8 +4,8 @@ one scenario and the 3-D observers, registered as the simulator of 3-D scenarios
 
 Options the 3-D model does not have yet are refused before anything compiles: adapt (the
 planar estimators), planar `Gains`, a controller that returns two thrusts (called eagerly on
-shapes only, `jax.eval_shape`); a law object returning two sticks is refused when traced
-(`laws3d.clip_sticks_3d`). track="position" (docs/model.md section 14.3)
+shapes only, `jax.eval_shape`), a law object that reads planar inputs or returns two sticks
+(its step on shapes only). track="position" (docs/model.md section 14.3)
 needs, as in the plane, reference="spacecraft", inversion="coupled" and a law that closes its
 loop on the helicopter (mode="feedback").
 """
@@ -18,7 +18,7 @@ from ..core.options import Options
 from ..core.params import Params
 from ..emulation.layer3d import EmulationLayer3D
 from ..emulation.laws import law_closes_loop
-from ..emulation.laws3d import make_law_3d
+from ..emulation.laws3d import LawInput3D, make_law_3d
 from ..plants.disturbance import NoDisturbance
 from ..plants.helicopter3d import Helicopter3D
 from ..plants.pair3d import SpatialPair
@@ -30,7 +30,7 @@ from .observers3d import observer_3d
 from .scenario import register_simulator, scenario_type
 from .simulation import check_run_inputs, run_batched, run_steps, simulate_options
 
-__all__ = ["simulate_3d", "landing_loop_3d"]
+__all__ = ["simulate_3d", "landing_loop_3d", "check_3d"]
 
 _PLANAR_ONLY = {"adapt": "none"}
 
@@ -64,7 +64,7 @@ def _simulate_one(traj, law, params, model, controller, disturbance, key, option
 _simulate_jit = jax.jit(_simulate_one, static_argnames=("n", "observer", "checkpoint"))
 
 
-def _check_3d(traj, law, params, options, controller):
+def check_3d(traj, law, params, options, controller=None):
     """Eager checks a 3-D run needs beyond the planar ones: options, the controller's and the
     law's outputs (shapes only)."""
     for k, default in _PLANAR_ONLY.items():
@@ -82,6 +82,24 @@ def _check_3d(traj, law, params, options, controller):
     if len(thrust) != 5:
         raise ValueError(f"a 3-D controller returns (F1, F2, F3, F4, N), got {len(thrust)} "
                          "values (a planar controller?)")
+    _check_law_outputs(law, state, loop)
+
+
+def _check_law_outputs(law, state, loop):
+    """The law's step on a `LawInput3D` (shapes only): a law that reads a field the 3-D
+    stick-law input lacks (a planar law) or returns other than four sticks is refused."""
+    z = jnp.zeros((), jnp.result_type(float))
+    obs = LawInput3D(z, loop.dt, loop.x_s0, state.helicopter, *([z] * 14))
+    try:
+        _, sticks = jax.eval_shape(law.step, state.emulator.law, obs)
+    except AttributeError as e:
+        raise ValueError(f"the stick law {type(law).__name__} does not read a 3-D stick-law "
+                         f"input ({e}): a planar law? A 3-D scenario needs a 3-D law "
+                         "(jaxemu.FeedbackLaw3D, ...; docs/model.md section 14)") from None
+    if not isinstance(sticks, (tuple, list)) or len(sticks) != 4:
+        n = len(sticks) if isinstance(sticks, (tuple, list)) else type(sticks).__name__
+        raise ValueError(f"a 3-D stick law returns four sticks (coll, roll, pitch, yaw), got "
+                         f"{n} (a planar law?)")
 
 
 def simulate_3d(traj, gains, params: Params, *, dt, mode, saturate, inversion, controller,
@@ -97,7 +115,7 @@ def simulate_3d(traj, gains, params: Params, *, dt, mode, saturate, inversion, c
     controller, model, disturbance, key = check_run_inputs(params, controller, n_steps,
                                                            checkpoint, model, disturbance, key)
     observer = observer_3d(observer, options.dt)
-    _check_3d(traj, law, params, options, controller)
+    check_3d(traj, law, params, options, controller)
     n_steps = run_steps(traj, n_steps, options.dt)
     run = lambda tr, k: _simulate_jit(tr, law, params, model, controller, disturbance, k,
                                       options, n=n_steps, observer=observer,
