@@ -53,6 +53,7 @@ from .engine.observers import Rollout, SaveRollout, SaveMetrics, SaveEvery, Step
 from .engine.loop import ClosedLoop, LoopState, rollout
 from .engine.simulation import simulate, streaming_errors, n_steps_for, landing_loop, StreamedErrors
 from .scenarios.landing import spacecraft_init, Ranges, feasible, ScenarioDist, mars_dist, DriftRanges
+from .scenarios.landing3d import ScenarioDist3D
 from .scenarios.divert import (DivertLanding, divert_landing, divert_feasible, DivertRanges,
                      sample_diverts, landing_report, read_scenarios, V_ENV, divert_refusal,
                      within_envelope, check_diverts)
@@ -218,6 +219,7 @@ __all__ = [
     "Ranges",
     "feasible",
     "ScenarioDist",
+    "ScenarioDist3D",
     "mars_dist",
     "DriftRanges",
     "DivertLanding",

@@ -6,7 +6,11 @@
                                  --process-id I | --distributed]]
 
 A gains file's mode and options (`simulate` keywords, a learned feed-forward's "learned"
-among them) are honoured. Bad arguments exit 2 and
+among them) are honoured. A 3-D gains file ("dims": 3, docs/3d.md) runs 3-D landings of
+`ScenarioDist3D` (the preset's ranges and spreads, pitch0 and the 3-D constants' spreads
+added), reported with the 3-D metric names; what is planar only there (--scenario divert,
+--drift, --spread identified, --adapt other than none, a learned feed-forward) is refused
+with the flag named. Bad arguments exit 2 and
 write nothing. With --campaign, the run is split into chunk files of --chunk scenarios in
 DIR (`jaxemu.montecarlo.campaign`): a rerun computes only the missing ones, and several
 processes (jax.distributed) share them; process 0 prints and writes the summary.
@@ -20,13 +24,13 @@ import sys
 import jax
 from tqdm import tqdm
 
-from ..emulation.emulator import Gains
 from ..emulation.laws import MODES, default_gains
 from ..io.gainsfile import GainsFileError, load_gains_file
 from ..core.jsonio import check_output_paths, png_path, write_json_atomic
 from ..core.params import mars_params, paper_params
 from ..scenarios.landing import ScenarioDist, mars_dist
-from ..montecarlo.runner import DIVERT_METRICS, METRICS, monte_carlo, worst
+from ..scenarios.landing3d import ScenarioDist3D
+from ..montecarlo.runner import monte_carlo, worst
 from ..emulation.learned import describe_options
 
 
@@ -127,13 +131,13 @@ def _inputs(a) -> dict:
         raise ValueError(f"--n must be a positive integer, got {a.n}")
     if a.chunk is not None and a.chunk <= 0:
         raise ValueError(f"--chunk must be a positive integer, got {a.chunk}")
-    opts = {}
+    opts, three = {}, False
     if a.gains:
         gf = load_gains_file(a.gains)
-        if gf["dims"] != 2:
-            raise ValueError(f"{a.gains} is a 3-D gains file: Monte-Carlo in 3-D is not "
-                             "available yet (docs/3d.md)")
+        three = gf["dims"] == 3
         gains, mode, opts = gf["gains"], gf["mode"], dict(gf["options"])
+        if three:
+            _refuse_planar_only(a, opts)
         if a.mode and a.mode != mode:
             raise ValueError(f"--mode {a.mode} differs from the gains file's mode {mode}")
     else:
@@ -151,6 +155,8 @@ def _inputs(a) -> dict:
     elif a.spread == "identified":
         raise ValueError("--spread identified needs --params FILE (an identified model)")
     dist = mars_dist() if a.preset == "mars" else ScenarioDist()
+    if three:
+        dist = ScenarioDist3D.from_planar(dist)
     drift = None
     if a.drift:
         from ..scenarios.landing import DriftRanges
@@ -170,6 +176,25 @@ def _inputs(a) -> dict:
                              "'spacecraft' (a divert has no desired trajectory)")
     return dict(gains=gains, mode=mode, opts=opts, params=params, spread=spread, dist=dist,
                 drift=drift, divert=divert)
+
+
+def _refuse_planar_only(a, opts: dict) -> None:
+    """ValueError naming the flag (or the gains file's option) a 3-D Monte-Carlo lacks."""
+    flags = [("--scenario divert", a.scenario == "divert"), ("--drift", a.drift),
+             ("--spread identified", a.spread == "identified"),
+             (f"--adapt {a.adapt}", a.adapt not in (None, "none"))]
+    for flag, given in flags:
+        if given:
+            raise ValueError(f"{flag} is planar only: Monte-Carlo of a 3-D gains file "
+                             f"({a.gains}) does not have it (docs/3d.md)")
+    if opts.get("adapt", "none") != "none" or opts.get("learned") is not None:
+        what = "adapt" if opts.get("adapt", "none") != "none" else "learned"
+        raise ValueError(f"the gains file {a.gains} has option {what!r}, planar only: a 3-D "
+                         "Monte-Carlo does not have it (docs/3d.md)")
+
+
+def _gains_json(gains) -> dict:
+    return dict(zip(type(gains)._fields, map(float, gains)))
 
 
 def main(argv=None) -> int:
@@ -203,10 +228,12 @@ def _run(a, *, gains, mode, opts, params, spread, dist, drift, divert):
     if campaign:
         from ..montecarlo.campaign import CampaignError, run_campaign
         config = {"n": a.n, "seed": a.seed, "mode": mode, "preset": a.preset,
-                  "gains": dict(zip(Gains._fields, map(float, gains))), "options": opts,
+                  "gains": _gains_json(gains), "options": opts,
                   "dist": dist.to_dict(), "float64": bool(a.float64),
                   "scenario": a.scenario, "params": a.params and _params_json(params),
                   "spread": a.spread, "drift": drift and drift.to_dict()}
+        if isinstance(dist, ScenarioDist3D):
+            config["dims"] = 3                      # planar manifests stay as they were
         try:
             res = run_campaign(a.campaign, config, key, a.n, gains, chunk=a.chunk or 4096,
                                process_index=rank, process_count=count, mode=mode,
@@ -227,14 +254,15 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
     """The summary table, and the JSON and plot outputs."""
     s, info, campaign = res.summary, res.info, bool(a.campaign)
     shown = describe_options(opts) or '{}'          # a network as its one-line summary
+    kind = "3-D scenarios" if isinstance(dist, ScenarioDist3D) else "scenarios"
     if campaign:
-        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {shown}), "
+        print(f"{a.n} {kind} ({a.preset} preset, mode {mode}, options {shown}), "
               f"campaign {a.campaign}: {info['chunks']} chunks of {info['chunk']}, "
               f"{info['processes']} process(es); this process computed "
               f"{info['scenarios_this_process']} scenarios in "
               f"{info['seconds_this_process']:.2f} s")
     else:
-        print(f"{a.n} scenarios ({a.preset} preset, mode {mode}, options {shown}), "
+        print(f"{a.n} {kind} ({a.preset} preset, mode {mode}, options {shown}), "
               f"{info['steps']} steps each, {info['devices']} device(s): "
               f"{info['seconds']:.2f} s (+{info['compile_seconds']:.1f} s compile), "
               f"{info['trajectory_steps_per_second']:.3g} trajectory-steps/s")
@@ -243,8 +271,8 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
             if 0 < c["diverged"] < c["n"] else "")
     print(f"{'metric':>20} {'mean':>10} {'std':>10} {'p50':>10} {'p90':>10} {'p99':>10} "
           f"{'max':>10}" + over)
-    for k in METRICS + DIVERT_METRICS:
-        if s.get(k) is None:
+    for k in s:                                 # the planar, 3-D or divert metrics run
+        if k == "count" or s[k] is None:
             continue
         print(f"{k:>20} " + " ".join(f"{s[k][q]:>10.4g}" for q in ("mean", "std", "p50", "p90",
                                                                   "p99", "max")))
@@ -255,13 +283,16 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
     if a.json_out:
         out = {"summary": s, "worst": worst(res, by="max_ey" if divert else "max_ez"),
                "info": info, "preset": a.preset, "scenario": a.scenario,
-               "seed": a.seed, "gains": dict(zip(Gains._fields, map(float, gains))),
+               "seed": a.seed, "gains": _gains_json(gains),
                "options": opts, "dist": dist.to_dict(),
                "drift": drift and drift.to_dict()}
+        if isinstance(dist, ScenarioDist3D):
+            out["dims"] = 3
         write_json_atomic(a.json_out, out)
         print("wrote", a.json_out)
     if a.plot:
         from ..io.plots import plot_monte_carlo
+        three = isinstance(dist, ScenarioDist3D)
         print("wrote", plot_monte_carlo(res.metrics, res.inputs, a.plot,
-                                        f"{a.n} landings, {a.preset} preset, mode {mode}: "
-                                        "emulation error"))
+                                        f"{a.n} {'3-D ' * three}landings, {a.preset} "
+                                        f"preset, mode {mode}: emulation error"))

@@ -5,50 +5,38 @@ Scenario i is drawn from `jax.random.fold_in(key, i)` alone (`jaxemu.scenarios.l
 do not depend on the chunk size or on the number of devices. Each scenario is one call of the
 rollout engine with the metrics-only observer: `params` is the nominal plant, each scenario
 perturbs its own copy and the emulator keeps the nominal `model`, so model error shows up as
-emulation error.
+emulation error. `jaxemu.Gains3D` (or a `ScenarioDist3D`) runs 3-D landings (`runner3d`); the
+chunked execution, the summary and the worst cases are shared (`chunks`).
 """
 from __future__ import annotations
 
 import functools
-import math
-import time
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..control.controller import as_controller
 from ..control.trajectory import landing_trajectory
-from ..core.options import OPTIONS, Options, check_positive_int
+from ..core.options import OPTIONS, Options
 from ..core.params import Params, paper_params, validate_params
 from ..emulation.emulator import Gains
 from ..emulation.laws import make_law
+from ..emulation.laws3d import Gains3D
 from ..engine.loop import rollout
 from ..engine.observers import SaveMetrics
 from ..engine.scenario import scenario_type
 from ..engine.simulation import checked_learned, landing_loop
-from ..plants.disturbance import GustsAndNoise, PlantDrift
+from ..plants.disturbance import PlantDrift
 from ..scenarios.divert import sample_diverts
 from ..scenarios.landing import (UNCERTAIN, DriftRanges, ScenarioDist, perturbed_params,
                                  sample_scenarios)
+from ..scenarios.landing3d import ScenarioDist3D
+from .chunks import (DIVERT_METRICS, METRICS, METRICS_3D, MonteCarloResult, check_run,
+                     chunk_for, gusts_of, run_chunks, summarise_metrics, worst)
+from .runner3d import monte_carlo_3d
 
-__all__ = ["METRICS", "MonteCarloResult", "monte_carlo", "summarise_metrics", "worst",
-           "run_scenarios"]
-
-METRICS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "rms_ey", "max_guidance",
-           "rms_guidance", "saturated_fraction", "min_thrust")
-
-
-def gusts_of(dist: ScenarioDist, dt: float) -> GustsAndNoise:
-    """The disturbance component of a scenario distribution."""
-    return GustsAndNoise(dist.gust_tau, dist.gust_w, dist.gust_v, dist.noise_h, dist.noise_phi,
-                         dt=dt)
-
-
-#: What divert landings add (docs/model.md section 11's landing at tf).
-DIVERT_METRICS = ("landing_miss_y", "touchdown_speed")
+__all__ = ["METRICS", "METRICS_3D", "DIVERT_METRICS", "MonteCarloResult", "monte_carlo",
+           "summarise_metrics", "worst", "run_scenarios", "gusts_of"]
 
 
 #: The sub-stream of identified-spread draws (scenario i: fold_in(its key, SPREAD_STREAM)).
@@ -127,32 +115,6 @@ DIVERT_STREAM = 0x44495654
 _run_chunk = jax.jit(run_scenarios, static_argnames=("n", "divert", "drift"))
 
 
-class MonteCarloResult(NamedTuple):
-    metrics: dict        # METRICS + "diverged", "status", "first_failure": (n,) NumPy arrays
-    inputs: dict         # z0, phi0, tf, dh0, dphi0 and each UNCERTAIN constant: (n,)
-    summary: dict
-    info: dict           # n, steps, devices, chunk, seconds, compile_seconds, throughput
-
-
-def summarise_metrics(metrics: dict) -> dict:
-    """{metric: {mean, std, p50, p90, p99, max}} over the runs that did not diverge, the counts
-    of diverged runs and of runs with max|e_z| within 0.1 / 1 / 5 m (and of landed ones,
-    for divert landings)."""
-    ok = ~metrics["diverged"]
-    out = {}
-    for k in METRICS + tuple(m for m in DIVERT_METRICS if m in metrics):
-        v = np.asarray(metrics[k], float)[ok]
-        out[k] = ({"mean": float(v.mean()), "std": float(v.std()),
-                   **{f"p{q}": float(np.percentile(v, q)) for q in (50, 90, 99)},
-                   "max": float(v.max())} if v.size else None)
-    mez = np.where(ok, metrics["max_ez"], np.inf)
-    out["count"] = {"n": int(len(ok)), "diverged": int((~ok).sum()),
-                    **{f"within_{w}m": int((mez <= w).sum()) for w in (0.1, 1, 5)}}
-    if "landed" in metrics:
-        out["count"]["landed"] = int(np.sum(metrics["landed"]))
-    return out
-
-
 def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 params: Params | None = None, dist: ScenarioDist | None = None,
                 chunk: int | None = None, progress=None, first: int = 0, controller=None,
@@ -176,11 +138,21 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     (hosts) share one global stream: process i runs `first = i * n` and the union equals one
     run of all the scenarios. `warmup` runs one chunk first, untimed, so that the reported
     rate excludes compilation (a campaign of many calls turns it off after its first).
+
+    3-D (docs/model.md section 14, docs/3d.md): `gains` a `jaxemu.Gains3D` flies 3-D landings
+    (`jaxemu.landing_trajectory_3d`) drawn from `dist`, a `jaxemu.ScenarioDist3D` (None: its
+    defaults); their metrics are METRICS_3D (`jaxemu.TrackingErrors3D`'s) and their inputs add
+    pitch0 and the spread 3-D constants (`runner3d`). divert, spread, drift, adapt and
+    learned are planar only there (ValueError before compiling).
     """
-    check_positive_int("n", n)
-    if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
-        raise ValueError(f"first must be a non-negative integer, got {first!r}")
-    chunk = check_positive_int("chunk", chunk, allow_none=True)
+    if isinstance(gains, Gains3D) or isinstance(dist, ScenarioDist3D):
+        return monte_carlo_3d(
+            key, n, gains, mode=mode, params=params, dist=dist, chunk=chunk, progress=progress,
+            first=first, controller=controller, warmup=warmup, divert=divert, spread=spread,
+            drift=drift, learned=learned, dt=dt, saturate=saturate, inversion=inversion,
+            reference=reference, track=track, track_weight=track_weight,
+            lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains)
+    chunk = check_run(n, first, chunk)
     law = make_law(mode, gains)
     options = Options.make(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
                            track=track, track_weight=track_weight, lateral_gains=lateral_gains,
@@ -197,16 +169,13 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     steps = int(round((dist.tf[1] if divert is None else divert.tf[1]) / dt))
     devices = jax.local_devices()
     nd = len(devices)
-    chunk = int(min(n, 8192) if chunk is None else chunk)
-    # a multiple of the device count, at least 2 a device: a batch of one compiles to scalar
-    # code whose results can differ from the vectorised code in the last bits
-    chunk = max(-(-chunk // nd), 2) * nd
+    chunk = chunk_for(n, chunk, nd)
     local = functools.partial(_run_chunk, law=law, params=params, dist=dist, options=options,
                               controller=controller, divert=divert, spread=spread,
                               drift=drift, learned=checked_learned(learned, elide=True),
                               n=steps)
-    metrics, inputs, seconds, t_compile = _run_chunks(local, key, n, first, chunk, devices,
-                                                      warmup, progress)
+    metrics, inputs, seconds, t_compile = run_chunks(local, key, n, first, chunk, devices,
+                                                     warmup, progress)
     info = {"n": int(n), "first": int(first), "steps": steps, "devices": nd, "chunk": chunk,
             "seconds": seconds, "compile_seconds": t_compile,
             "trajectory_steps_per_second": n * steps / seconds,
@@ -225,58 +194,3 @@ def _check_drift(drift):
         if not isinstance(drift, DriftRanges):
             raise TypeError(f"drift must be a jaxemu.DriftRanges, got {type(drift).__name__}")
         drift.check()
-
-
-def _run_chunks(local, key, n, first, chunk, devices, warmup, progress):
-    """Scenarios first .. first + n - 1 in chunks over the devices: (metrics, inputs, seconds,
-    compile seconds).
-
-    The scenario axis of each chunk is a global array sharded over a Mesh of the local
-    devices (NamedSharding). Each device runs the same single-device program on its own
-    shard (dispatch is asynchronous, so the devices work in parallel) and the outputs are
-    assembled back into sharded global arrays. A scenario's arithmetic then does not depend
-    on the device count: compiling the whole chunk as one partitioned program (jit over
-    sharded inputs, or shard_map) was seen to change float32 results in the last bits."""
-    sharding = NamedSharding(Mesh(np.array(devices), ("scenarios",)), PartitionSpec("scenarios"))
-    t0 = time.perf_counter()
-    # compile once per device, outside the timed loop, through the same sharded path (a shard
-    # of a NamedSharding array and a plain device_put array are different jit cache keys)
-    if warmup:
-        warm = jax.device_put(jnp.zeros(chunk, dtype=jnp.int32), sharding)
-        jax.block_until_ready([local(key, sh.data) for sh in warm.addressable_shards])
-    t_compile = time.perf_counter() - t0
-    parts_m, parts_i = [], []
-    t0 = time.perf_counter()
-    for start in range(0, n, chunk):
-        idx = jax.device_put(jnp.arange(first + start, first + start + chunk, dtype=jnp.int32),
-                             sharding)
-        outs = [local(key, sh.data) for sh in idx.addressable_shards]
-        glue = lambda *leaves: jax.make_array_from_single_device_arrays(
-            (chunk,), sharding, list(leaves))
-        m, inp = jax.tree_util.tree_map(glue, *outs)
-        take = min(chunk, n - start)
-        parts_m.append({k: np.asarray(v)[:take] for k, v in m.items()})
-        parts_i.append({k: np.asarray(v)[:take] for k, v in inp.items()})
-        if progress is not None:
-            progress(start + take, n)
-    seconds = time.perf_counter() - t0
-    metrics = {k: np.concatenate([p[k] for p in parts_m]) for k in parts_m[0]}
-    inputs = {k: np.concatenate([p[k] for p in parts_i]) for k in parts_i[0]}
-    return metrics, inputs, seconds, t_compile
-
-
-def worst(result: MonteCarloResult, k: int = 10, by: str = "max_ez") -> list:
-    """Sampled inputs and metrics of the k scenarios with the largest max|e_z| (diverged
-    first)."""
-    m = result.metrics
-    order = np.argsort(-np.where(m["diverged"], np.inf, m[by]), kind="stable")[:k]
-    return [{"index": int(i), **{n: float(v[i]) for n, v in result.inputs.items()},
-             "max_ez": _num(m["max_ez"][i]),
-             **({by: _num(m[by][i])} if by != "max_ez" else {}),
-             **({"landed": bool(m["landed"][i])} if "landed" in m else {}),
-             "diverged": bool(m["diverged"][i])} for i in order]
-
-
-def _num(x):
-    x = float(x)
-    return x if math.isfinite(x) else None

@@ -1,0 +1,130 @@
+"""Monte-Carlo of 3-D landings (docs/model.md section 14, docs/3d.md): `monte_carlo` with
+`jaxemu.Gains3D` runs here, through the same chunked, sharded engine as the planar runner
+(`chunks.run_chunks`).
+
+Scenario i's planar draws (z0, phi0, tf, the `UNCERTAIN` scales, dh0, dphi0 and its key) are
+`sample_scenarios`' unchanged; its 3-D extras (pitch0 and the `UNCERTAIN_3D` scales of k14,
+k15, k16, k17, k_qz, x_u) come from their own sub-stream fold_in(its key, SPREAD_3D_STREAM)
+(`jaxemu.scenarios.landing3d.sample_extras_3d`). So a planar campaign's draws are unchanged,
+the 3-D run of a key flies the planar run's z0, phi0, tf and planar plants, and nothing of
+scenario i depends on the chunk size or the device count. Each scenario flies
+`landing_trajectory_3d(z0, phi0, pitch0, tf)` with its perturbed helicopter, the emulator on
+the nominal model, the planar gusts and noise (`GustsAndNoise`: vertical and lateral gusts,
+the north gust 0; noise on altitude and roll) and the metrics-only observer `SaveMetrics3D`.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+
+from ..control.controller import as_controller
+from ..control.trajectory3d import landing_trajectory_3d
+from ..core.options import OPTIONS, Options
+from ..core.params import Params, paper_params, validate_params
+from ..emulation.laws3d import Gains3D, make_law_3d
+from ..engine.loop import rollout
+from ..engine.observers3d import SaveMetrics3D
+from ..engine.simulation3d import check_3d, landing_loop_3d
+from ..scenarios.landing import UNCERTAIN, perturbed_params, sample_scenarios
+from ..scenarios.landing3d import (UNCERTAIN_3D, ScenarioDist3D, perturbed_params_3d,
+                                   sample_extras_3d)
+from .chunks import (METRICS_3D, MonteCarloResult, check_run, chunk_for, gusts_of, run_chunks,
+                     summarise_metrics)
+
+__all__ = ["monte_carlo_3d", "run_scenarios_3d", "refusal_3d", "METRICS_3D"]
+
+
+def _run_scenario_3d(sc, ex, law, params, controller, dist, options, *, n):
+    traj = landing_trajectory_3d(sc.z0, sc.phi0, ex.pitch0, sc.tf)
+    plant = perturbed_params_3d(perturbed_params(params, sc.scale), ex.scale)
+    loop = landing_loop_3d(traj, law, plant, options, model=params, controller=controller,
+                           disturbance=gusts_of(dist, options.dt), dh0=sc.dh0, dphi0=sc.dphi0)
+    e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics3D(dt=options.dt))
+    return {k: getattr(e, k) for k in METRICS_3D + ("diverged", "status", "first_failure")}
+
+
+def run_scenarios_3d(key, index, law, params, dist, options, controller=None, *, n):
+    """Metrics and sampled inputs of 3-D scenarios `index` (traceable; one device's shard)."""
+    sc = sample_scenarios(key, index, dist)
+    ex = sample_extras_3d(sc, dist)
+    one = lambda s, e: _run_scenario_3d(s, e, law, params, controller, dist, options, n=n)
+    m = jax.vmap(one)(sc, ex)
+    inp = {"z0": sc.z0, "phi0": sc.phi0, "pitch0": ex.pitch0, "tf": sc.tf, "dh0": sc.dh0,
+           "dphi0": sc.dphi0}
+    inp.update({u: getattr(params, u) * sc.scale[:, i] for i, u in enumerate(UNCERTAIN)})
+    inp.update({u: getattr(params, u) * ex.scale[:, i] for i, u in enumerate(UNCERTAIN_3D)})
+    return m, inp
+
+
+_run_chunk_3d = jax.jit(run_scenarios_3d, static_argnames=("n",))
+
+
+def refusal_3d(*, divert=None, spread=None, drift=None, adapt="none", learned=None):
+    """The message refusing what a 3-D Monte-Carlo does not have (None: nothing refused)."""
+    if divert is not None:
+        return ("divert= is planar only in Monte-Carlo: 3-D diverts (DivertLanding3D) fly "
+                "through jaxemu.simulate")
+    if drift is not None:
+        return "drift= (PlantDrift) is planar only: a 3-D Monte-Carlo has no drifting helicopter"
+    if spread is not None:
+        return ("spread= (an identified spread) is planar only: a 3-D Monte-Carlo spreads the "
+                "constants uniformly (ScenarioDist3D)")
+    if adapt != "none":
+        return f"adapt={adapt!r} is not available in 3-D yet (the 3-D model flies adapt='none')"
+    if learned is not None:
+        return "learned= is planar only so far (3-D: docs/learned.md)"
+    return None
+
+
+def _check_3d_run(law, params, dist, options, controller):
+    """`simulate`'s eager 3-D checks (before compiling) on the distribution's middle landing:
+    the options, position tracking's law, the controller's five outputs, the law's four
+    sticks (shapes only)."""
+    mid = lambda r: 0.5 * (r[0] + r[1])
+    traj = landing_trajectory_3d(dist.z0[1], mid(dist.phi0), mid(dist.pitch0), dist.tf[1])
+    check_3d(traj, law, params, options, controller)
+
+
+def monte_carlo_3d(key, n: int, gains: Gains3D, *, mode: str = "feedback",
+                   params: Params | None = None, dist: ScenarioDist3D | None = None,
+                   chunk: int | None = None, progress=None, first: int = 0, controller=None,
+                   warmup: bool = True, divert=None, spread=None, drift=None,
+                   learned=None, **options) -> MonteCarloResult:
+    """`jaxemu.monte_carlo` of 3-D landings (its arguments; `options` are `simulate`'s).
+    `dist`: a `ScenarioDist3D` (None: its defaults); divert, spread, drift, adapt and learned
+    are refused (ValueError), as are planar gains and a planar `ScenarioDist`, before anything
+    compiles."""
+    chunk = check_run(n, first, chunk)
+    why = refusal_3d(divert=divert, spread=spread, drift=drift,
+                     adapt=options.get("adapt", OPTIONS["adapt"]), learned=learned)
+    if why:
+        raise ValueError(why)
+    if isinstance(mode, str) and not isinstance(gains, Gains3D):    # (a law object: its own)
+        raise ValueError(f"a ScenarioDist3D needs jaxemu.Gains3D (15 fields, docs/model.md "
+                         f"section 14), got {type(gains).__name__}")
+    if dist is not None and not isinstance(dist, ScenarioDist3D):
+        raise ValueError(f"3-D gains need dist=jaxemu.ScenarioDist3D (or None: its defaults), "
+                         f"got a planar {type(dist).__name__}: ScenarioDist3D.from_planar(dist) "
+                         "keeps its fields and adds pitch0 and the 3-D spreads")
+    law = make_law_3d(mode, gains)
+    opts = Options.make(**options)
+    controller = as_controller(controller)
+    params = paper_params() if params is None else validate_params(params)
+    dist = (ScenarioDist3D() if dist is None else dist).check()
+    _check_3d_run(law, params, dist, opts, controller)
+    steps = int(round(dist.tf[1] / opts.dt))
+    devices = jax.local_devices()
+    chunk = chunk_for(n, chunk, len(devices))
+    local = functools.partial(_run_chunk_3d, law=law, params=params, dist=dist, options=opts,
+                              controller=controller, n=steps)
+    metrics, inputs, seconds, t_compile = run_chunks(local, key, n, first, chunk, devices,
+                                                     warmup, progress)
+    info = {"n": int(n), "first": int(first), "steps": steps, "devices": len(devices),
+            "chunk": chunk, "seconds": seconds, "compile_seconds": t_compile,
+            "trajectory_steps_per_second": n * steps / seconds,
+            "mode": mode if isinstance(mode, str) else type(mode).__name__,
+            "scenario": "landing", "dims": 3,
+            **{k: v for k, v in opts.keywords().items()
+               if k not in ("lateral_gains", "adapt_gains")}}
+    return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
