@@ -35,12 +35,45 @@ def test_scipy_peer_agrees_with_jaxemu(x64, params):
     assert float(peer["max_ez"]) == pytest.approx(float(e.max_ez), rel=1e-5)
 
 
-@pytest.mark.parametrize("name", ["throughput", "gradient", "memory", "compile", "nelder_mead"])
-def test_benchmark_smoke_mode_runs(name, tmp_path):
-    r = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", "--smoke"], cwd=ROOT,
-                       capture_output=True, text=True, timeout=600,
+SMOKE = ["throughput", "gradient", "memory", "compile", "nelder_mead", "simulate3d", "learned"]
+
+# The smoke modes in one interpreter, one after the other: each benchmark's main(["--smoke"])
+# as `python -m benchmarks.NAME --smoke` runs it, its return code (or its traceback) recorded.
+# One process instead of five saves four interpreter starts and jaxemu imports; the benchmarks
+# that measure in a fresh process (compile, memory) still start their own children.
+_SMOKE_SCRIPT = r"""
+import importlib, json, sys, traceback
+out = {}
+for name in sys.argv[1:]:
+    try:
+        rc = importlib.import_module("benchmarks." + name).main(["--smoke"])
+        out[name] = {"rc": rc, "error": ""}
+    except SystemExit as e:
+        out[name] = {"rc": e.code, "error": ""}
+    except BaseException:
+        out[name] = {"rc": 1, "error": traceback.format_exc()}
+print("SMOKE " + json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def smoke_runs():
+    for name in SMOKE:                       # nothing left over from an earlier run counts
+        path = os.path.join(ROOT, "benchmarks", "results", f"{name}_smoke.json")
+        if os.path.exists(path):
+            os.remove(path)
+    r = subprocess.run([sys.executable, "-c", _SMOKE_SCRIPT, *SMOKE], cwd=ROOT,
+                       capture_output=True, text=True, timeout=900,
                        env={**os.environ, "PYTHONPATH": ROOT})
-    assert r.returncode == 0, r.stderr[-3000:]
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("SMOKE ")]
+    assert r.returncode == 0 and lines, r.stderr[-3000:]
+    return json.loads(lines[-1][len("SMOKE "):]), r.stderr
+
+
+@pytest.mark.parametrize("name", SMOKE)
+def test_benchmark_smoke_mode_runs(name, smoke_runs):
+    runs, err = smoke_runs
+    assert runs[name]["rc"] == 0, runs[name]["error"] or err[-3000:]
     out = os.path.join(ROOT, "benchmarks", "results", f"{name}_smoke.json")
     d = json.load(open(out))
     assert "machine" in d
