@@ -1,7 +1,9 @@
 """The 3-D tuning path (docs/3d.md): `TuneConfig(dims=3)`, the 3-D scenario kinds, the gains
 file's "dims": 3, and the command lines on a 3-D file (tune, evaluate, margins): a tiny run
 on short landings, its file replayed by `jaxemu.simulate`, evaluate's NPZ against the
-rollouts it stores, and every dimension mismatch refused with a message."""
+rollouts it stores, and every dimension mismatch refused with a message; and the 3-D divert
+tuner (`--dims 3 --scenario divert`): a tiny run with its report, evaluate --scenarios against
+`simulate`, --resume, and the refusals of what it lacks."""
 import json
 import os
 import subprocess
@@ -12,6 +14,7 @@ import pytest
 
 import jaxemu as je
 from jaxemu.io.gainsfile import GainsFileError, read_gains_file, write_gains_file
+from jaxemu.scenarios.divert3d import DivertRanges3D
 from jaxemu.scenarios.landing3d import Ranges3D
 from tuning.config import TuneConfig
 from tuning.kinds3d import read_cases_3d
@@ -152,3 +155,128 @@ def test_evaluate_refuses_a_dimension_mismatch(tuned, tmp_path, header, which, m
     r = _run("-m", "tuning.evaluate", str(out), "--cases", str(csv), "--json",
              str(tmp_path / "x.json"))
     assert r.returncode == 2 and match in r.stderr and not (tmp_path / "x.json").exists()
+
+
+# ------------------------------------------------------------------ 3-D diverts (issue 18)
+
+DIVERT_RANGES = DivertRanges3D(z0=(-12.0, -6.0), tf=(4.0, 4.0), distance=(0.0, 6.0))
+DIVERT_ARGV = ["--dims", "3", "--scenario", "divert", "--mode", "feedback", "--reference",
+               "spacecraft", "--inversion", "coupled", "--track", "position", "--z0", "-12",
+               "-6", "--tf", "4", "4", "--distance", "0", "6", "--steps", "3", "--batch", "2",
+               "--lr", "0.001", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def tuned_divert(tmp_path_factory):
+    """One 3-step `tune --dims 3 --scenario divert` on 4 s diverts, in this process, with its
+    report (the 324 held-out diverts, margins, the worst case's PNG): the costliest fixture
+    here (~100 s on the 2-core machine, two gradient compiles); the tests after it reuse its
+    compiled programs."""
+    from tuning.tune import main
+    out = tmp_path_factory.mktemp("d3d") / "d3.json"
+    assert main(DIVERT_ARGV + ["--out", str(out)]) == 0
+    return out
+
+
+def test_tune_on_3d_diverts_writes_a_3d_divert_file_with_its_report(tuned_divert):
+    from tuning.kinds import scenario_kind
+    raw = json.loads(tuned_divert.read_text())
+    gf = read_gains_file(str(tuned_divert))
+    assert raw["dims"] == 3 and isinstance(gf["gains"], je.Gains3D)
+    assert gf["gains"] != je.default_gains_3d("feedback")            # the steps moved them
+    cfg = TuneConfig.from_dict(raw["config"])
+    assert cfg.kind.name == "divert3d" and cfg.divert_ranges3d == DIVERT_RANGES
+    assert raw["scenario"] == {"kind": "divert", "ranges": DIVERT_RANGES.to_dict()}
+    opts = raw["options"]
+    assert opts["track"] == "position" and set(opts["lateral_gains"]) == {"k_y", "kd_y", "ki_y"}
+    assert len(raw["loss_history"]) == 3
+    ev = raw["evaluation"]
+    n_held = len(scenario_kind("divert3d").heldout(DIVERT_RANGES).tf)
+    assert n_held == 324
+    for name in ("start", "tuned"):
+        assert ev[name]["train"]["n"] == 2 and ev[name]["heldout"]["n"] == n_held
+        for s in ("train", "heldout"):
+            r = ev[name][s]
+            assert r["diverged"] == 0 and r["landed"] == r["n"], (name, s)
+            for k in ("max_ez", "rms_ez", "max_ehor", "max_ex", "max_ey", "max_etheta",
+                      "max_epsi", "max_landing_miss_y", "max_touchdown_speed"):
+                assert np.isfinite(r[k]) and r[k] > 0, (name, s, k)
+    w = ev["worst_heldout"]
+    assert set(w) == {"z0", "tf", "x1", "y1", "t_div", "phi0", "pitch0"} and w["tf"] == 4.0
+    assert set(raw["margins"]["tuned"]["hover"]) == {"height", "roll", "pitch", "yaw"}
+    png = tuned_divert.with_name("d3_worst.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
+
+
+def test_evaluate_3d_divert_scenarios_agrees_with_simulate(tuned_divert, tmp_path, capsys):
+    """evaluate --scenarios (header z0,tf,x1,y1,t_div) on the tuned file: each row's max|e_z|
+    and horizontal error are `simulate`'s on the same DivertLanding3D with the file's gains
+    and options; the first row, the report's worst held-out divert, is the report's maximum."""
+    from tuning.evaluate import main as ev_main
+    raw = json.loads(tuned_divert.read_text())
+    w = raw["evaluation"]["worst_heldout"]
+    csv = tmp_path / "s.csv"
+    csv.write_text("z0,tf,x1,y1,t_div\n" + ",".join(repr(w[k]) for k in (
+        "z0", "tf", "x1", "y1", "t_div")) + "\n-10,4,3,-4,0\n")
+    js = tmp_path / "e.json"
+    assert ev_main([str(tuned_divert), "--scenarios", str(csv), "--json", str(js)]) == 0
+    assert "max horizontal" in capsys.readouterr().out
+    cases = json.loads(js.read_text())["cases"]
+    assert len(cases) == 2 and [c["x1"] for c in cases][1:] == [3.0]
+    # the tiny run keeps every loop stable (lr 1e-3): an unstable one amplifies the float32
+    # rounding of the batched path to 1e-4 (seen with lr 1e-2, pitch unstable)
+    assert all(m["stable"] for m in raw["margins"]["tuned"]["hover"].values())
+    gf = read_gains_file(str(tuned_divert))
+    for c in cases:
+        sc = je.DivertLanding3D(c["z0"], c["tf"], c["x1"], c["y1"], c["t_div"])
+        r = je.simulate(sc, gf["gains"], je.paper_params(), mode=gf["mode"], **gf["options"])
+        e = je.tracking_errors(r)
+        assert c["max_ez"] == pytest.approx(float(e.max_ez), rel=1e-5)          # float32
+        assert c["max_ehor"] == pytest.approx(float(e.max_ehor), rel=1e-5)
+        assert c["landed"] and not c["diverged"]
+    held = raw["evaluation"]["tuned"]["heldout"]
+    assert cases[0]["max_ehor"] == pytest.approx(held["max_ehor"], rel=1e-5)
+
+
+def test_resume_of_a_3d_divert_run(tuned_divert, tmp_path, capsys):
+    """--resume with the same flags is fine, a different divert range is refused naming it,
+    and an interrupted run resumed ends bit for bit where the fixture's run ended."""
+    from tuning.loop import tune
+    from tuning.tune import main
+    raw = json.loads(tuned_divert.read_text())
+    same = DIVERT_ARGV + ["--out", str(tuned_divert), "--resume", "--no-report"]
+    assert main(same) == 0
+    for flag, new, stored in (("--distance", ["0", "5"], "(0.0, 6.0)"),
+                              ("--z0", ["-11", "-6"], "(-12.0, -6.0)")):
+        argv = [a for a in same]
+        i = argv.index(flag)
+        argv[i + 1:i + 3] = new
+        capsys.readouterr()
+        assert main(argv) == 2
+        assert f"{flag} ({float(new[0])}, {float(new[1])}) (stored: {stored})" in \
+            capsys.readouterr().err
+    cfg = TuneConfig.from_dict(raw["config"])
+    part = str(tmp_path / "part.json")
+    tune(cfg, part, progress=False, stop_after=1)
+    resumed = tune(cfg, part, progress=False, resume=True)
+    assert resumed["gains"] == raw["gains"] and resumed["loss_history"] == raw["loss_history"]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--scenario", "divert", "--distance", "0", "5"],
+     "--distance sets the 3-D divert target's distance range: it needs --dims 3 --scenario divert"),
+    (["--dims", "3", "--bearing", "0", "1"], "--bearing sets the 3-D divert target's"),
+    (["--dims", "3", "--scenario", "divert", "--y1", "-5", "5"],
+     "--y1 is the planar divert target range"),
+    (["--dims", "3", "--robust", "mean"], "--robust is not available with --dims 3"),
+    (["--dims", "3", "--scenario", "divert", "--track", "position", "--inversion", "coupled",
+      "--robust", "cvar"], "--robust is not available with --dims 3"),
+    (["--dims", "3", "--scenario", "divert", "--reference", "desired"],
+     "they need --reference spacecraft"),
+])
+def test_tune_refuses_what_3d_diverts_lack(tmp_path, capsys, argv, match):
+    from tuning.tune import main
+    out = tmp_path / "g.json"
+    base = ["--mode", "feedback", "--reference", "spacecraft"]
+    assert main(base + argv + ["--out", str(out), "--no-progress"]) == 2
+    assert match in capsys.readouterr().err and not out.exists()

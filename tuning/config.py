@@ -9,6 +9,7 @@ import jaxemu as je
 from jaxemu.core.options import check_options, options_diff
 from jaxemu.emulation.laws import check_mode
 from jaxemu.scenarios.divert import DivertRanges
+from jaxemu.scenarios.landing3d import Ranges3D
 from jaxemu.analysis.requirements import MarginRequirements
 
 from .batches import default_ranges
@@ -190,8 +191,8 @@ class TuneConfig:
         (cos(max|phi0|), in 3-D times cos(max|pitch0|))."""
         big = lambda r: max(abs(r[0]), abs(r[1]))
         c = math.cos(big(self.ranges.phi0))
-        if self.dims == 3:
-            r = self.ranges3d
+        if self.dims == 3:          # a divert keeps the landing ranges here, as in the plane
+            r = self.ranges3d if self.ranges3d is not None else Ranges3D()
             c = math.cos(big(r.phi0)) * math.cos(big(r.pitch0))
         return (1.0,) if c == 1.0 else (1.0, c)
 

@@ -3,8 +3,11 @@
     python -m tuning.evaluate FILE [--cases CSV | --scenarios CSV] [--json OUT]
                               [--save-rollouts NPZ] [--params P.json] [--float64]
 
-FILE's mode and options are honoured (a learned feed-forward's "learned" among them). --cases: trajectories, columns z0,phi0,tf (one a row);
---scenarios: divert landings (docs/model.md section 11), columns z0,tf,y1,t_div (optional phi0). Default: the
+FILE's mode and options are honoured (a learned feed-forward's "learned" among them).
+--cases: trajectories, columns z0,phi0,tf (one a row); --scenarios: divert landings
+(docs/model.md section 11), columns z0,tf,y1,t_div (optional phi0); for a 3-D file (section
+14) --cases z0,phi0,pitch0,tf and --scenarios z0,tf,x1,y1,t_div (optional phi0, pitch0;
+the landing miss is then the horizontal one). Default: the
 held-out set of FILE's training scenario (cell centres, never a training point). A bad row
 exits 2 naming it and writes nothing. The JSON holds one "cases" entry per row (errors,
 diverted landings' landing_miss_y, touchdown_speed, landed) and a summary; the NPZ float
@@ -174,7 +177,8 @@ def main(argv=None) -> int:
     ap.add_argument("file", help="gains file written by python -m tuning.tune")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--cases", help="CSV with columns z0,phi0,tf (default: held-out grid)")
-    src.add_argument("--scenarios", help="CSV of divert landings: z0,tf,y1,t_div[,phi0]")
+    src.add_argument("--scenarios", help="CSV of divert landings: z0,tf,y1,t_div[,phi0] (3-D "
+                                          "file: z0,tf,x1,y1,t_div[,phi0,pitch0])")
     ap.add_argument("--json", dest="json_out", help="write per-case results and a summary here")
     ap.add_argument("--save-rollouts", help="write the rollouts' arrays here (NPZ)")
     ap.add_argument("--params", help="params file (docs/model.md section 12) of the plants")

@@ -103,6 +103,14 @@ def _divert_plot(r, sc, case, mode, path):
     return plot_rollout_3d(r, path, title)
 
 
+def _divert_grid(r: DivertRanges3D, n):
+    """The edge-to-edge grid (`divert3d_grid(edges=True)`: the envelope's edges in it) of
+    about n scenarios: k nodes on each of tf, z0, t_div, distance and k bearing cell centres,
+    k = max(2, round(n^(1/5)))."""
+    k = max(2, round(n ** 0.2))
+    return divert3d_grid(r, shape=(k,) * 5, edges=True)
+
+
 register_kind(ScenarioKind(
     "landing3d", je.Trajectory3D, "ranges3d", Ranges3D, LANDING3D_COLUMNS, None,
     train=_random, grid=_grid, heldout=_heldout, robust=_robust, from_columns=_columns,
@@ -111,5 +119,5 @@ register_kind(ScenarioKind(
     "divert3d", DivertLanding3D, "divert_ranges3d", DivertRanges3D,
     ("z0", "tf", "x1", "y1", "t_div", "phi0", "pitch0"), "spacecraft",
     train=lambda key, n, r: sample_diverts_3d(key, np.arange(n), r),
-    grid=lambda r, n: divert3d_grid(r, edges=True), heldout=lambda r, train=None: divert3d_grid(r),
+    grid=_divert_grid, heldout=lambda r, train=None: divert3d_grid(r),
     robust=_robust, from_columns=_divert_columns, plot=_divert_plot))

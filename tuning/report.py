@@ -20,14 +20,19 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
     """{"start"|"tuned": {"train"|"heldout": summary}}, the worst held-out case and the
     largest helicopter roll on the held-out set of each gain set. `tuned_options`: the tuned
     file's options (with tuned lateral gains), default cfg.options."""
-    held = cfg.kind.heldout(cfg.scenario_ranges, train)
+    kind = cfg.kind
+    held = kind.heldout(cfg.scenario_ranges, train)
+    cols = [kind.to_columns(b) for b in (train, held)]
+    both = kind.from_columns({k: np.concatenate([c[k] for c in cols]) for k in cols[0]})
+    nt = len(cols[0]["z0"])                 # one batch: one compiled program per gain set
     opts = {"start": cfg.options, "tuned": cfg.options if tuned_options is None
             else tuned_options}
     out, worst, roll = {}, None, {}
     for name, g in (("start", start), ("tuned", tuned)):
         out[name] = {}
-        for set_name, batch in (("train", train), ("heldout", held)):
-            res = evaluate_cases(g, batch, mode=cfg.mode, options=opts[name], params=params)
+        res_both = evaluate_cases(g, both, mode=cfg.mode, options=opts[name], params=params)
+        for set_name, sl in (("train", slice(0, nt)), ("heldout", slice(nt, None))):
+            res = {k: v[sl] for k, v in res_both.items()}
             out[name][set_name] = summarise(res)
             if set_name == "heldout":
                 big = lambda k: float(np.max(res[k][~res["diverged"]], initial=0.0))
@@ -35,7 +40,8 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
                 if "max_pitch_h" in res:    # 3-D: the heave gain is cos(phi) cos(theta)
                     roll[name] = math.acos(math.cos(roll[name]) * math.cos(big("max_pitch_h")))
             if name == "tuned" and set_name == "heldout":
-                key = "max_ey" if cfg.track == "position" else "max_ez"
+                key = ("max_ez" if cfg.track != "position" else
+                       "max_ehor" if "max_ehor" in res else "max_ey")   # 3-D: horizontal
                 i = int(np.nanargmax(np.where(res["diverged"], np.inf, res[key])))
                 worst = {k: float(res[k][i]) for k in cfg.kind.columns}
     out["worst_heldout"] = worst
@@ -79,15 +85,16 @@ _COLUMNS_3D = (("max|e_z| m", "max_ez"), ("rms e_z m", "rms_ez"), ("max|e_phi|",
 
 def _format_table_3d(ev: dict) -> str:
     """The 3-D table: e_z, the three attitude errors [rad] and the horizontal error."""
+    divert = "landed" in ev["tuned"]["heldout"]
     head = f"{'gains':>6} {'set':>8} {'n':>4} " + " ".join(f"{h:>12}" for h, _ in _COLUMNS_3D) \
-        + f" {'diverged':>8}"
+        + f" {'diverged':>8}" + (f" {'landed':>7}" if divert else "")
     lines = [head, "-" * len(head)]
     for name in ("start", "tuned"):
         for s in ("train", "heldout"):
             r = ev[name][s]
             lines.append(f"{name:>6} {s:>8} {r['n']:>4} "
                          + " ".join(f"{r[k]:>12.4g}" for _, k in _COLUMNS_3D)
-                         + f" {r['diverged']:>8}")
+                         + f" {r['diverged']:>8}" + (f" {r['landed']:>7}" if divert else ""))
     return "\n".join(lines)
 
 

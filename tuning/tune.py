@@ -20,6 +20,8 @@ import jaxemu as je
 from jaxemu.io.gainsfile import GainsFileError, read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_json_atomic
 
+from jaxemu.scenarios.landing3d import Ranges3D
+
 from .batches import default_ranges
 from .config import PROTOCOLS, TuneConfig
 from .loop import robust_batch, training_batch, tune
@@ -65,8 +67,8 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="invert the desired trajectory (SPEC) or the spacecraft's motion")
     ap.add_argument("--no-saturate", action="store_true", help="no stick limits")
     ap.add_argument("--scenario", choices=("landing", "divert"), default=d("landing"),
-                    help="train on landing trajectories or on divert landings (docs/model.md section 11; "
-                         "needs --reference spacecraft)")
+                    help="train on landing trajectories or on divert landings (docs/model.md "
+                         "section 11, with --dims 3 section 14; needs --reference spacecraft)")
     ap.add_argument("--track", choices=je.TRACKS, default=d("attitude"),
                     help="what the helicopter emulates: attitude (h, phi) or position (h, y; "
                          "tunes the lateral gains too; needs --mode feedback --reference "
@@ -78,7 +80,8 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
     ap.add_argument("--track-weight", type=float, default=d(1.0),
                     help="with --track position: 1 = position, 0 = attitude")
     ap.add_argument("--y1", type=float, nargs=2, metavar=("LO", "HI"),
-                    help="divert target range [m] (--scenario divert)")
+                    help="planar divert target range [m] (--scenario divert; in 3-D: "
+                         "--distance, --bearing)")
     ap.add_argument("--y-scale", type=float, default=d(1.0),
                     help="loss: e_y scale [m] (--track position)")
     ap.add_argument("--z-scale", type=float, default=d(1.0), help="loss: e_z scale [m]")
@@ -141,33 +144,60 @@ def _dims_arguments(ap, d) -> None:
     ap.add_argument("--dims", type=int, choices=(2, 3), default=d(2),
                     help="2: the plane; 3: four sticks, 3-D landings (docs/3d.md)")
     ap.add_argument("--pitch0", type=float, nargs=2, metavar=("LO", "HI"),
-                    help="initial pitch range [rad] of 3-D landings (default +-pi/5)")
+                    help="initial pitch range [rad] of 3-D scenarios (default: landings "
+                         "+-pi/5, diverts 0)")
+    ap.add_argument("--distance", type=float, nargs=2, metavar=("LO", "HI"),
+                    help="3-D divert target distance sqrt(x1^2 + y1^2) range [m] (--dims 3 "
+                         "--scenario divert; default 0 60, also bounded by the lateral rule)")
+    ap.add_argument("--bearing", type=float, nargs=2, metavar=("LO", "HI"),
+                    help="3-D divert target bearing atan2(y1, x1) range [rad] (--dims 3 "
+                         "--scenario divert; default -pi pi)")
+
+
+def _refuse_misplaced_ranges(a) -> None:
+    """A range flag of another scenario or dimension is an error, not ignored."""
+    divert, three = a.scenario == "divert", a.dims == 3
+    if a.y1 and not divert:
+        raise ValueError("--y1 sets the divert target range: it needs --scenario divert")
+    if a.y1 and three:
+        raise ValueError("--y1 is the planar divert target range; a 3-D divert's target is "
+                         "set by its distance and bearing (--distance LO HI, --bearing LO HI; "
+                         "jaxemu.DivertRanges3D has no x1 or y1 range)")
+    for flag in ("distance", "bearing"):
+        if getattr(a, flag) and not (divert and three):
+            raise ValueError(f"--{flag} sets the 3-D divert target's {flag} range: it needs "
+                             "--dims 3 --scenario divert")
+    if a.pitch0 and not three:
+        raise ValueError("--pitch0 is the 3-D scenarios' pitch range: it needs --dims 3")
+
+
+def _range_fields(a) -> dict:
+    """The config's ranges from the range flags: --z0, --tf, --phi0 set the training
+    scenario's ranges (landing: `Ranges`; divert: `DivertRanges` with --y1; 3-D: `Ranges3D`
+    with --pitch0, or `DivertRanges3D` with --pitch0, --distance, --bearing). A divert run
+    keeps the mode's landing ranges in `ranges` (and `ranges3d`), as the plane always did."""
+    _refuse_misplaced_ranges(a)
+    divert, three = a.scenario == "divert", a.dims == 3
+    pick = lambda flag, default: tuple(flag) if flag else default
+    base = default_ranges(a.mode)
+    ranges = (base if divert else je.Ranges(pick(a.z0, base.z0), pick(a.phi0, base.phi0),
+                                            pick(a.tf, base.tf), a.amax))
+    out = {"ranges": ranges}
+    if three:
+        out["ranges3d"] = Ranges3D(ranges.z0, ranges.phi0, ranges.tf, ranges.amax,
+                                   pick(None if divert else a.pitch0, Ranges3D.pitch0))
+    if divert:
+        cls = je.DivertRanges3D if three else je.DivertRanges
+        field = "divert_ranges3d" if three else "divert_ranges"
+        root = cls()
+        flags = {"z0": a.z0, "tf": a.tf, "phi0": a.phi0,
+                 **({"pitch0": a.pitch0, "distance": a.distance, "bearing": a.bearing}
+                    if three else {"y1": a.y1})}
+        out[field] = cls(**{k: pick(v, getattr(root, k)) for k, v in flags.items()})
+    return out
 
 
 def _config_from_args(a) -> TuneConfig:
-    base = default_ranges(a.mode)
-    divert = a.scenario == "divert"
-    ranges = (base if divert else
-              je.Ranges(tuple(a.z0) if a.z0 else base.z0, tuple(a.phi0) if a.phi0 else base.phi0,
-                        tuple(a.tf) if a.tf else base.tf, a.amax))
-    droot = je.DivertRanges()
-    divert_ranges = (je.DivertRanges(z0=tuple(a.z0) if a.z0 else droot.z0,
-                                     tf=tuple(a.tf) if a.tf else droot.tf,
-                                     y1=tuple(a.y1) if a.y1 else droot.y1,
-                                     phi0=tuple(a.phi0) if a.phi0 else droot.phi0)
-                     if divert else None)
-    if a.y1 and not divert:
-        raise ValueError("--y1 sets the divert target range: it needs --scenario divert")
-    if a.pitch0 and a.dims != 3:
-        raise ValueError("--pitch0 is the 3-D landings' pitch range: it needs --dims 3")
-    if a.dims == 3 and divert:
-        raise ValueError("--dims 3 --scenario divert is not available in the tuner yet "
-                         "(docs/3d.md)")
-    ranges3d = None
-    if a.dims == 3:
-        from jaxemu.scenarios.landing3d import Ranges3D
-        ranges3d = Ranges3D(ranges.z0, ranges.phi0, ranges.tf, ranges.amax,
-                            tuple(a.pitch0) if a.pitch0 else Ranges3D.pitch0)
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
                "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt}
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p)
@@ -179,23 +209,24 @@ def _config_from_args(a) -> TuneConfig:
         pf = load_params_file(a.params)
         model = {k: v for k, v in payload_to_json(pf).items()
                  if k in ("params", "free", "std", "correlation")}
+    ranges = _range_fields(a)
     return TuneConfig(mode=a.mode, protocol=a.protocol, steps=a.steps, lr=a.lr, clip=a.clip,
-                      batch=a.batch, grid=a.grid, ranges=ranges, loss=loss, options=options,
+                      batch=a.batch, grid=a.grid, loss=loss, options=options,
                       seed=a.seed, checkpoint_every=a.checkpoint_every, robust=a.robust,
                       alpha=a.alpha, margins=margins if margins.any else None,
-                      margin_weight=a.margin_weight, scenario=a.scenario,
-                      divert_ranges=divert_ranges, model=model, spread=a.spread,
-                      learned=a.learned, learned_width=a.learned_width,
+                      margin_weight=a.margin_weight, scenario=a.scenario, model=model,
+                      spread=a.spread, learned=a.learned, learned_width=a.learned_width,
                       learned_depth=a.learned_depth, learned_lr=a.learned_lr,
-                      freeze_gains=a.freeze_gains, dims=a.dims, ranges3d=ranges3d)
+                      freeze_gains=a.freeze_gains, dims=a.dims, **ranges)
 
 
 #: What each configuration flag sets, for the --resume comparison.
 _FLAG_FIELDS = {
     "mode": lambda c: c.mode, "protocol": lambda c: c.protocol, "steps": lambda c: c.steps,
     "seed": lambda c: c.seed, "batch": lambda c: c.batch, "grid": lambda c: c.grid,
-    "lr": lambda c: c.lr, "clip": lambda c: c.clip, "z0": lambda c: c.ranges.z0,
-    "phi0": lambda c: c.ranges.phi0, "tf": lambda c: c.ranges.tf, "amax": lambda c: c.ranges.amax,
+    "lr": lambda c: c.lr, "clip": lambda c: c.clip, "z0": lambda c: c.scenario_ranges.z0,
+    "phi0": lambda c: c.scenario_ranges.phi0, "tf": lambda c: c.scenario_ranges.tf,
+    "amax": lambda c: c.ranges.amax,
     "inversion": lambda c: c.options.get("inversion", je.OPTIONS["inversion"]),
     "reference": lambda c: c.options.get("reference", je.OPTIONS["reference"]),
     "no_saturate": lambda c: not c.options.get("saturate", True),
@@ -217,7 +248,9 @@ _FLAG_FIELDS = {
     "learned": lambda c: c.learned, "learned_width": lambda c: c.learned_width,
     "learned_depth": lambda c: c.learned_depth, "learned_lr": lambda c: c.learned_lr,
     "freeze_gains": lambda c: c.freeze_gains, "dims": lambda c: c.dims,
-    "pitch0": lambda c: c.ranges3d and c.ranges3d.pitch0,
+    "pitch0": lambda c: getattr(c.scenario_ranges, "pitch0", None),
+    "distance": lambda c: getattr(c.scenario_ranges, "distance", None),
+    "bearing": lambda c: getattr(c.scenario_ranges, "bearing", None),
 }
 
 
