@@ -39,6 +39,18 @@ def params():
     return je.paper_params()
 
 
+def run_main(main, argv, capsys):
+    """A command line's `main(argv)` run in this process: (exit code, stdout, stderr), the exit
+    code also when argparse or the command exits with SystemExit."""
+    capsys.readouterr()
+    try:
+        rc = main(list(argv))
+    except SystemExit as e:
+        rc = e.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
 def feasible_grid(nz=6, nphi=5, ntf=5, z=(-300.0, -30.0), phi=(-np.pi / 5, np.pi / 5),
                   tf=(8.0, 20.0), amax=12.0):
     """z0, phi0, tf of a grid over the default ranges, feasible ones only (6|z0|/tf^2 <= amax)."""

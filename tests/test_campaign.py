@@ -12,6 +12,7 @@ import warnings
 import numpy as np
 import pytest
 
+from conftest import run_main
 from jaxemu.montecarlo import campaign as C
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -25,13 +26,7 @@ def _mc_here(args, capsys):
     interpreter, import and trace per call. The runs whose process matters (killed, several
     processes joined by jax.distributed, the launcher) stay subprocesses."""
     from jaxemu.cli.montecarlo import main
-    capsys.readouterr()
-    try:
-        rc = main(list(args))
-    except SystemExit as e:
-        rc = e.code
-    out = capsys.readouterr()
-    return subprocess.CompletedProcess(list(args), rc, out.out, out.err)
+    return subprocess.CompletedProcess(list(args), *run_main(main, args, capsys))
 
 
 def _launch(n, args):

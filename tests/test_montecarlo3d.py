@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import jaxemu as je
+from conftest import run_main
 from jaxemu.cli.montecarlo import main
 from jaxemu.montecarlo import (METRICS_3D, UNCERTAIN, UNCERTAIN_3D, ScenarioDist,
                                ScenarioDist3D, monte_carlo, sample_scenarios)
@@ -179,13 +180,7 @@ def test_dist3d_replace_checks_and_lifts_a_planar_dist():
 
 
 def _mc_here(argv, capsys):
-    capsys.readouterr()
-    try:
-        rc = main(list(argv))
-    except SystemExit as e:
-        rc = e.code
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+    return run_main(main, argv, capsys)
 
 
 @pytest.fixture(scope="module")

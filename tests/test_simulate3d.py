@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import jaxemu as je
-from _reference3d import replay_3d, simulate_reference_3d, spec_params_3d
+from _reference3d import (helicopter3d_rhs, replay_3d, rk4, simulate_reference_3d,
+                          spec_params_3d)
 
 COORDS = ("x", "y", "z", "phi", "theta", "psi")
 STICKS = ("delta_coll", "delta_roll", "delta_pitch", "delta_yaw")
@@ -237,7 +238,6 @@ def test_gusts_and_noise_reach_the_3d_loop_as_documented(x64):
     thrust = np.stack([np.asarray(getattr(r, k)) for k in ("f1", "f2", "f3", "f4", "n_yaw")], 1)
     sticks = np.stack([np.asarray(getattr(r, k)) for k in STICKS], 1)
     xh = np.array([float(a[0]) for a in r.helicopter])
-    from _reference3d import helicopter3d_rhs, rk4
     drag = np.array([P["x_u"], P["y_v"], P["z_w"]])
     for k in range(n):
         wind = np.array([0.0, winds[k, 1], -winds[k, 0]])          # north, east, down

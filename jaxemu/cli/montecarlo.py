@@ -254,7 +254,8 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
     """The summary table, and the JSON and plot outputs."""
     s, info, campaign = res.summary, res.info, bool(a.campaign)
     shown = describe_options(opts) or '{}'          # a network as its one-line summary
-    kind = "3-D scenarios" if isinstance(dist, ScenarioDist3D) else "scenarios"
+    three = isinstance(dist, ScenarioDist3D)
+    kind = "3-D scenarios" if three else "scenarios"
     if campaign:
         print(f"{a.n} {kind} ({a.preset} preset, mode {mode}, options {shown}), "
               f"campaign {a.campaign}: {info['chunks']} chunks of {info['chunk']}, "
@@ -286,13 +287,12 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
                "seed": a.seed, "gains": _gains_json(gains),
                "options": opts, "dist": dist.to_dict(),
                "drift": drift and drift.to_dict()}
-        if isinstance(dist, ScenarioDist3D):
+        if three:
             out["dims"] = 3
         write_json_atomic(a.json_out, out)
         print("wrote", a.json_out)
     if a.plot:
         from ..io.plots import plot_monte_carlo
-        three = isinstance(dist, ScenarioDist3D)
         print("wrote", plot_monte_carlo(res.metrics, res.inputs, a.plot,
                                         f"{a.n} {'3-D ' * three}landings, {a.preset} "
                                         f"preset, mode {mode}: emulation error"))
