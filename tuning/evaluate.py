@@ -18,6 +18,7 @@ fewer, shorter cases padded at the end with NaN.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -30,8 +31,8 @@ from jaxemu.engine.scenario import scenario_type
 from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
-from jaxemu.core.options import OPTIONS
-from jaxemu.emulation.learned import as_learned, describe_options
+from jaxemu.core.options import NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS, Options
+from jaxemu.emulation.learned import as_learned, describe_options, elide_untrained
 
 from jaxemu.scenarios.divert3d import read_scenarios_3d
 
@@ -64,34 +65,53 @@ def _take(cases, cols, sl):
     return kind_of(cases).from_columns({k: v[sl] for k, v in cols.items()})
 
 
+def _split(options: dict):
+    """(hashable static options, numeric options as leaves, network) of `_opts(options)`: one
+    compiled program serves every gains set, constants, numeric option and network of the
+    same structure (the tuner's report evaluates its start and tuned gains with one)."""
+    opts = _opts(options)
+    learned = elide_untrained(opts.pop("learned", None))
+    o = Options.make(**opts)
+    static = tuple((k, getattr(o, k)) for k in STATIC_OPTIONS)
+    return static, {k: getattr(o, k) for k in NUMERIC_OPTIONS}, learned
+
+
+@functools.partial(jax.jit, static_argnames=("mode", "n", "static"))
+def _case_errors(tr, gains, params, numeric, learned, *, mode, n, static):
+    keys = CASE_KEYS_3D if isinstance(gains, je.Gains3D) else CASE_KEYS
+    e = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n,
+                                       observer=je.SaveMetrics(), learned=learned,
+                                       **dict(static), **numeric))(tr)
+    out = {**{k: getattr(e, k) for k in keys}, "diverged": e.diverged}
+    rep = scenario_type(tr).landing(tr, e.final_spacecraft)
+    if rep is not None:                     # a scenario with a landing check
+        miss = rep.miss_y if hasattr(rep, "miss_y") else rep.miss   # 3-D: horizontal
+        out.update(landing_miss_y=miss, touchdown_speed=rep.speed, landed=rep.landed)
+    return out
+
+
 def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
                    params: je.Params | None = None, chunk: int = 512) -> dict:
     """Per-case errors as NumPy arrays (CASE_KEYS, "diverged", and LANDING_KEYS for divert
     landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
     scenario columns."""
     params = je.paper_params() if params is None else params
-    opts = _opts(options)
-    n = je.n_steps_for(cases.tf, opts["dt"])
-    landing = scenario_type(cases).landing
-    keys = CASE_KEYS_3D if isinstance(gains, je.Gains3D) else CASE_KEYS
-
-    @jax.jit
-    def run(tr):
-        e = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n,
-                                           observer=je.SaveMetrics(), **opts))(tr)
-        out = {**{k: getattr(e, k) for k in keys}, "diverged": e.diverged}
-        rep = landing(tr, e.final_spacecraft)
-        if rep is not None:                     # a scenario with a landing check
-            miss = rep.miss_y if hasattr(rep, "miss_y") else rep.miss   # 3-D: horizontal
-            out.update(landing_miss_y=miss, touchdown_speed=rep.speed, landed=rep.landed)
-        return out
-
+    static, numeric, learned = _split(options)
+    n = je.n_steps_for(cases.tf, dict(static)["dt"])
     cols = _columns(cases)
     m = len(cols["z0"])
-    parts = [run(_take(cases, cols, slice(i, i + chunk))) for i in range(0, m, chunk)]
+    parts = [_case_errors(_take(cases, cols, slice(i, i + chunk)), gains, params, numeric,
+                          learned, mode=mode, n=n, static=static) for i in range(0, m, chunk)]
     out = {k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in parts[0]}
     out.update(cols)
     return out
+
+
+@functools.partial(jax.jit, static_argnames=("mode", "n", "static", "keys"))
+def _rollouts(tr, gains, params, numeric, learned, *, mode, n, static, keys):
+    r = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n, learned=learned,
+                                       **dict(static), **numeric))(tr)
+    return {k: getattr(r, k) for k in keys}
 
 
 def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
@@ -99,8 +119,8 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
     """NPZ_KEYS arrays of shape (cases, samples): states n + 1 samples, inputs n, each case
     its own round(tf/dt) steps, padded at the end with NaN."""
     params = je.paper_params() if params is None else params
-    opts = _opts(options)
-    dt = opts["dt"]
+    static, numeric, learned = _split(options)
+    dt = dict(static)["dt"]
     cols = _columns(cases)
     own = np.round(cols["tf"] / dt).astype(int)
     n = int(own.max())
@@ -110,13 +130,9 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
                     else (NPZ_KEYS, ("f1", "f2", "delta_coll", "delta_roll")))
     out = {k: np.full((m, n + 1), np.nan) for k in keys}
 
-    @jax.jit
-    def run(tr):
-        r = jax.vmap(lambda t: je.simulate(t, gains, params, mode=mode, n_steps=n, **opts))(tr)
-        return {k: getattr(r, k) for k in keys}
-
     for i in range(0, m, chunk):
-        got = run(_take(cases, cols, slice(i, i + chunk)))
+        got = _rollouts(_take(cases, cols, slice(i, i + chunk)), gains, params, numeric,
+                        learned, mode=mode, n=n, static=static, keys=keys)
         for j in range(len(got["t"])):
             c = i + j
             for k, v in got.items():

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import jax
 import numpy as np
 
 import jaxemu as je
@@ -22,31 +21,24 @@ from jaxemu.io.gainsfile import GainsFileError, load_gains_file
 from jaxemu.core.jsonio import check_output_paths, png_path, write_json_atomic
 
 from .batches import heldout_diverts
+from .evaluate import evaluate_cases
 
 __all__ = ["sweep", "main"]
 
 
 def sweep(gains, options: dict, landings, weights, params=None) -> dict:
-    """{"weights", "max_ey", "max_ephi", "max_ez"}: the worst over `landings` per weight."""
-    params = je.paper_params() if params is None else params
-    opts = {k: v for k, v in {**je.OPTIONS, **options}.items() if k != "track_weight"}
-    n = je.n_steps_for(landings.tf, opts["dt"])
-
-    @jax.jit
-    def run(w):
-        e = jax.vmap(lambda ld: je.simulate(ld, gains, params, mode="feedback", n_steps=n,
-                                            observer=je.SaveMetrics(), track_weight=w,
-                                            **opts))(landings)
-        ok = ~e.diverged
-        worst = lambda v: jax.numpy.max(jax.numpy.where(ok, v, 0.0))
-        return worst(e.max_ey), worst(e.max_ephi), worst(e.max_ez), jax.numpy.sum(~ok)
-
+    """{"weights", "max_ey", "max_ephi", "max_ez", "diverged"}: the worst over `landings` per
+    weight, each weight's errors `tuning.evaluate.evaluate_cases`' (the weight is a numeric
+    option, a leaf: one compiled program serves every weight and `evaluate` of the file)."""
     out = {"weights": [], "max_ey": [], "max_ephi": [], "max_ez": [], "diverged": []}
     for w in weights:
-        ey, ephi, ez, nd = (float(v) for v in run(float(w)))
-        for k, v in zip(("weights", "max_ey", "max_ephi", "max_ez", "diverged"),
-                        (float(w), ey, ephi, ez, int(nd))):
-            out[k].append(v)
+        res = evaluate_cases(gains, landings, mode="feedback",
+                             options={**options, "track_weight": float(w)}, params=params)
+        ok = ~res["diverged"]
+        out["weights"].append(float(w))
+        for k in ("max_ey", "max_ephi", "max_ez"):
+            out[k].append(float(np.max(np.where(ok, res[k], 0.0))))
+        out["diverged"].append(int(np.sum(~ok)))
     return out
 
 
