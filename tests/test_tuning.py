@@ -424,9 +424,11 @@ def test_tune_cli_adapt_records_the_option_and_its_tuned_numbers_and_evaluate_fl
                                                **kw))
         none = je.tracking_errors(je.simulate(traj, gf["gains"], p, **kw))
         for k in ("max_ez", "rms_ez", "max_ephi", "rms_ephi"):
-            assert rel(c[k], getattr(tuned, k)) < 1e-5, k        # measured <= 4e-6
+            # float32, a batch of 2 against one rollout: measured <= 1.6e-5 (rms_ephi, 2.3e-4
+            # rad; 4e-6 while evaluate folded the gains into its program as constants)
+            assert rel(c[k], getattr(tuned, k)) < 5e-5, k
         # the observers act (3e-3 off the PID alone) and the tuned bandwidths matter (7e-4
-        # off the default ones) at nominal plants: well above the 1e-5 of agreement
+        # off the default ones) at nominal plants: above the 5e-5 of agreement
         assert rel(c["max_ephi"], none.max_ephi) > 1e-3
         assert rel(c["max_ephi"], start.max_ephi) > 2e-4
         assert c["diverged"] is False
