@@ -39,6 +39,7 @@ def plot_rollout_3d(rollout, path: str, title: str = "") -> str:
     ax3.set_xlabel("north x [m]")
     ax3.set_ylabel("east y [m]")
     ax3.set_zlabel("height -z [m]")
+    ax3.set_box_aspect(None, zoom=0.85)     # the z label inside its column (was over the next)
     ax3.legend(fontsize=8, loc="upper left")
     ax3.set_title("flight paths", fontsize=10)
     for i, (c, label) in enumerate(_ERRORS):
