@@ -2,6 +2,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from jaxemu.__main__ import main
@@ -19,6 +20,33 @@ def test_reproduce_writes_table_and_figures(tmp_path, capsys):
     pngs = sorted(p.name for p in tmp_path.iterdir())
     assert pngs == sorted(f"trial{i}_{m}.png" for i in (1, 2) for m in ("paper", "literal", "feedback"))
     assert all((tmp_path / p).stat().st_size > 20_000 for p in pngs)
+
+
+def test_reproduce_3d_writes_its_figures_and_the_feedback_rows_match_an_independent_loop(
+        tmp_path, capsys):
+    """`reproduce --dims 3`: six PNGs and a table whose feedback rows (default 3-D gains, the
+    paper's two trials in 3-D) are the plain-NumPy implementation of section 14's loop
+    (`tests/_reference3d.py`): float32 against float64, rel 1e-3. A tripwire too: one run of
+    this command was seen to diverge (75 m) where every other run gives 0.18 m (docs/3d.md)."""
+    from _reference3d import simulate_reference_3d, spec_params_3d
+    import jaxemu as je
+    from jaxemu.control.trajectory3d import TRIALS_3D
+    assert main(["reproduce", "--dims", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    rows = {(l.split()[0], l.split()[1]): l.split() for l in out.splitlines()
+            if l.strip().startswith(("paper", "literal", "feedback"))}
+    assert len(rows) == 6
+    pngs = sorted(p.name for p in tmp_path.iterdir())
+    assert pngs == sorted(f"trial{i}_{m}_3d.png" for i in (1, 2) for m in je.MODES)
+    assert all((tmp_path / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and
+               (tmp_path / p).stat().st_size > 50_000 for p in pngs)
+    g = list(je.default_gains_3d("feedback"))
+    for trial in (1, 2):
+        ref = simulate_reference_3d(*TRIALS_3D[trial], g, "feedback", "linear",
+                                    spec_params_3d("paper"))
+        ez = float(np.max(np.abs(ref["z_h"] - ref["z_s"])))
+        assert float(rows[("feedback", str(trial))][2]) == pytest.approx(ez, rel=1e-3), trial
+        assert rows[("feedback", str(trial))][-1] == "False"
 
 
 @pytest.mark.parametrize("args", [[], ["reproduce", "--inversion", "cubic"], ["fly"]])
