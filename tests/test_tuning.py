@@ -432,3 +432,23 @@ def test_tune_cli_adapt_records_the_option_and_its_tuned_numbers_and_evaluate_fl
         assert rel(c["max_ephi"], none.max_ephi) > 1e-3
         assert rel(c["max_ephi"], start.max_ephi) > 2e-4
         assert c["diverged"] is False
+
+
+def test_evaluate_cases_makes_simulates_eager_checks_before_its_jit():
+    """evaluate_cases takes gains, params and the network as arguments of one compiled program
+    (traced, so `simulate`'s checks of concrete values cannot see them): the same refusals
+    come from evaluate_cases itself, before anything is compiled."""
+    from tuning.evaluate import evaluate_cases
+    cases = je.landing_trajectory(np.array([-20.0]), np.array([0.1]), np.array([2.0]))
+    bad = je.default_gains("feedback")._replace(k_coll=float("nan"))
+    with pytest.raises(ValueError, match="gains"):
+        evaluate_cases(bad, cases, mode="feedback", options={})
+    with pytest.raises(ValueError, match="m_h"):
+        evaluate_cases(je.default_gains("feedback"), cases, mode="feedback", options={},
+                       params=je.paper_params().replace(m_h=-1.0))
+    net = je.LearnedFeedforward.planar(je.paper_params(), key=0)      # untrained: still refused
+    cases3 = je.landing_trajectory_3d(np.array([-20.0]), np.array([0.1]), np.array([0.1]),
+                                      np.array([2.0]))
+    with pytest.raises(NotImplementedError, match="planar only"):
+        evaluate_cases(je.default_gains_3d("feedback"), cases3, mode="feedback",
+                       options={"learned": net})

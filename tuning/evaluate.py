@@ -31,6 +31,7 @@ from jaxemu.engine.scenario import scenario_type
 from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
+from jaxemu.core.components import check_finite
 from jaxemu.core.options import NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS, Options
 from jaxemu.emulation.learned import as_learned, describe_options, elide_untrained
 
@@ -65,12 +66,20 @@ def _take(cases, cols, sl):
     return kind_of(cases).from_columns({k: v[sl] for k, v in cols.items()})
 
 
-def _split(options: dict):
+def _split(options: dict, gains):
     """(hashable static options, numeric options as leaves, network) of `_opts(options)`: one
     compiled program serves every gains set, constants, numeric option and network of the
-    same structure (the tuner's report evaluates its start and tuned gains with one)."""
+    same structure (the tuner's report evaluates its start and tuned gains with one). The
+    eager checks `simulate` makes on concrete values run here, before the jit: finite gains,
+    a network planar only."""
+    check_finite(gains, "gains")
     opts = _opts(options)
-    learned = elide_untrained(opts.pop("learned", None))
+    learned = opts.pop("learned", None)
+    if learned is not None and isinstance(gains, je.Gains3D):
+        raise NotImplementedError("learned= is planar only so far (3-D: docs/learned.md)")
+    learned = elide_untrained(learned)
+    if type(opts["track_weight"]) is int:          # a JSON 1: the same program as 1.0
+        opts["track_weight"] = float(opts["track_weight"])
     o = Options.make(**opts)
     static = tuple((k, getattr(o, k)) for k in STATIC_OPTIONS)
     return static, {k: getattr(o, k) for k in NUMERIC_OPTIONS}, learned
@@ -95,8 +104,8 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
     """Per-case errors as NumPy arrays (CASE_KEYS, "diverged", and LANDING_KEYS for divert
     landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
     scenario columns."""
-    params = je.paper_params() if params is None else params
-    static, numeric, learned = _split(options)
+    params = je.paper_params() if params is None else je.validate_params(params)
+    static, numeric, learned = _split(options, gains)
     n = je.n_steps_for(cases.tf, dict(static)["dt"])
     cols = _columns(cases)
     m = len(cols["z0"])
@@ -118,8 +127,8 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
                    params: je.Params | None = None, chunk: int = 256) -> dict:
     """NPZ_KEYS arrays of shape (cases, samples): states n + 1 samples, inputs n, each case
     its own round(tf/dt) steps, padded at the end with NaN."""
-    params = je.paper_params() if params is None else params
-    static, numeric, learned = _split(options)
+    params = je.paper_params() if params is None else je.validate_params(params)
+    static, numeric, learned = _split(options, gains)
     dt = dict(static)["dt"]
     cols = _columns(cases)
     own = np.round(cols["tf"] / dt).astype(int)
