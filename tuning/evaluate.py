@@ -28,12 +28,13 @@ import numpy as np
 
 import jaxemu as je
 from jaxemu.engine.scenario import scenario_type
+from jaxemu.engine.simulation import check_learned_dims, checked_learned
 from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
 from jaxemu.core.components import check_finite
 from jaxemu.core.options import NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS, Options
-from jaxemu.emulation.learned import as_learned, describe_options, elide_untrained
+from jaxemu.emulation.learned import as_learned, describe_options
 
 from jaxemu.scenarios.divert3d import read_scenarios_3d
 
@@ -66,7 +67,7 @@ def _take(cases, cols, sl):
     return kind_of(cases).from_columns({k: v[sl] for k, v in cols.items()})
 
 
-def _split(options: dict, gains):
+def _split(options: dict, gains, cases):
     """(hashable static options, numeric options as leaves, network) of `_opts(options)`: one
     compiled program serves every gains set, constants, numeric option and network of the
     same structure (the tuner's report evaluates its start and tuned gains with one). The
@@ -75,11 +76,8 @@ def _split(options: dict, gains):
     check_finite(gains, "gains")
     opts = _opts(options)
     learned = opts.pop("learned", None)
-    if learned is not None and isinstance(gains, je.Gains3D):
-        raise NotImplementedError("learned= is planar only so far (3-D: docs/learned.md)")
-    learned = elide_untrained(learned)
-    if type(opts["track_weight"]) is int:          # a JSON 1: the same program as 1.0
-        opts["track_weight"] = float(opts["track_weight"])
+    check_learned_dims(cases, learned)
+    learned = checked_learned(learned, elide=True)      # as simulate: an untrained one dropped
     o = Options.make(**opts)
     static = tuple((k, getattr(o, k)) for k in STATIC_OPTIONS)
     return static, {k: getattr(o, k) for k in NUMERIC_OPTIONS}, learned
@@ -105,7 +103,7 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
     landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
     scenario columns."""
     params = je.paper_params() if params is None else je.validate_params(params)
-    static, numeric, learned = _split(options, gains)
+    static, numeric, learned = _split(options, gains, cases)
     n = je.n_steps_for(cases.tf, dict(static)["dt"])
     cols = _columns(cases)
     m = len(cols["z0"])
@@ -128,7 +126,7 @@ def rollout_arrays(gains: je.Gains, cases, *, mode: str, options: dict,
     """NPZ_KEYS arrays of shape (cases, samples): states n + 1 samples, inputs n, each case
     its own round(tf/dt) steps, padded at the end with NaN."""
     params = je.paper_params() if params is None else je.validate_params(params)
-    static, numeric, learned = _split(options, gains)
+    static, numeric, learned = _split(options, gains, cases)
     dt = dict(static)["dt"]
     cols = _columns(cases)
     own = np.round(cols["tf"] / dt).astype(int)

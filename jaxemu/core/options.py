@@ -262,7 +262,8 @@ class Options:
         """Options from `jaxemu.simulate` keywords (unknown names refused, values checked)."""
         check_options(kw)
         full = {**OPTIONS, **kw}
-        return cls(track_weight=full["track_weight"],
+        tw = full["track_weight"]
+        return cls(track_weight=float(tw) if type(tw) is int else tw,   # 1 and 1.0: one program
                    lateral_gains=as_lateral_gains(full["lateral_gains"]),
                    adapt_gains=as_adapt_gains(full["adapt_gains"]), dt=check_dt(full["dt"]),
                    saturate=check_bool("saturate", full["saturate"]),

@@ -32,7 +32,8 @@ from .scenario import scenario_dims, scenario_type, simulator_for
 
 __all__ = ["simulate", "streaming_errors", "tracking_errors", "n_steps_for", "landing_loop",
            "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance", "simulate_options",
-           "run_steps", "run_batched", "checked_learned"]
+           "run_steps", "run_batched", "checked_learned", "check_learned_dims",
+           "LEARNED_PLANAR_ONLY"]
 
 #: The metrics-only result (the name of `streaming_errors`' result before the engine).
 StreamedErrors = TrackingErrors
@@ -124,6 +125,17 @@ def run_steps(traj, n_steps, dt: float) -> int:
     return n
 
 
+#: Why a learned feed-forward is refused in 3-D (docs/learned.md).
+LEARNED_PLANAR_ONLY = "learned= is planar only so far (3-D: docs/learned.md)"
+
+
+def check_learned_dims(scenario, learned):
+    """Refuse a learned feed-forward (any, trained or not) with a scenario of other plants than
+    the planar ones (docs/model.md section 15: planar only so far)."""
+    if learned is not None and scenario_dims(scenario) != 2:
+        raise NotImplementedError(LEARNED_PLANAR_ONLY)
+
+
 def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTIONS["dt"],
              mode: str = "paper", saturate: bool = OPTIONS["saturate"],
              inversion: str = OPTIONS["inversion"], controller=None,
@@ -177,8 +189,7 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
     `Rollout3D` (`jaxemu.engine.simulation3d`).
     """
     dims = scenario_dims(traj)
-    if dims != 2 and learned is not None:
-        raise NotImplementedError("learned= is planar only so far (3-D: docs/learned.md)")
+    check_learned_dims(traj, learned)
     if dims != 2:
         return simulator_for(dims)(
             traj, gains, params, dt=dt, mode=mode, saturate=saturate, inversion=inversion,

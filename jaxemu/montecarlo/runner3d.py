@@ -25,6 +25,7 @@ from ..core.params import Params, paper_params, validate_params
 from ..emulation.laws3d import Gains3D, make_law_3d
 from ..engine.loop import rollout
 from ..engine.observers3d import SaveMetrics3D
+from ..engine.simulation import LEARNED_PLANAR_ONLY
 from ..engine.simulation3d import check_3d, landing_loop_3d
 from ..scenarios.landing import UNCERTAIN, perturbed_params, sample_scenarios
 from ..scenarios.landing3d import (UNCERTAIN_3D, ScenarioDist3D, perturbed_params_3d,
@@ -73,7 +74,7 @@ def refusal_3d(*, divert=None, spread=None, drift=None, adapt="none", learned=No
     if adapt != "none":
         return f"adapt={adapt!r} is not available in 3-D yet (the 3-D model flies adapt='none')"
     if learned is not None:
-        return "learned= is planar only so far (3-D: docs/learned.md)"
+        return LEARNED_PLANAR_ONLY
     return None
 
 
