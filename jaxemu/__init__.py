@@ -6,7 +6,7 @@ Emulating Spacecraft Dynamics on a Model Helicopter" as pure JAX components comp
 docs/model.md. The flat API below re-exports the submodules' public names; no name shadows
 a submodule.
 """
-from .core.components import component, static, check_finite
+from .core.components import component, static, check_finite, register_pytree_dataclass
 from .core.options import INVERSIONS, REFERENCES, OPTIONS, Options
 from .core.params import Params, paper_params, mars_params, validate_params
 from .core.integrate import rk4_step
@@ -74,6 +74,7 @@ from .analysis.identification import identify, Identification
 
 __all__ = [
     "component",
+    "register_pytree_dataclass",
     "static",
     "check_finite",
     "INVERSIONS",

@@ -126,3 +126,64 @@ def test_the_emulation_layer_checks_itself(params):
         je.EmulationLayer(object(), params, None, reference="spacecraft").check()
     with pytest.raises(ValueError, match="mode must be one of"):
         je.make_law("x", je.default_gains())
+
+
+def _jaxemu_pytree_dataclasses():
+    """Every dataclass jaxemu's modules define that is a registered pytree node, with an
+    instance built without its constructor (each field set to 0.0; flattening reads only
+    the fields)."""
+    import dataclasses
+    found = {}
+    for info in pkgutil.walk_packages(je.__path__, "jaxemu."):
+        if info.name.endswith("__main__"):
+            continue
+        mod = importlib.import_module(info.name)
+        for obj in vars(mod).values():
+            if (isinstance(obj, type) and dataclasses.is_dataclass(obj)
+                    and obj.__module__ == mod.__name__):
+                x = object.__new__(obj)
+                for f in dataclasses.fields(obj):
+                    object.__setattr__(x, f.name, 0.0)
+                try:
+                    td = jax.tree_util.tree_structure(x)
+                except Exception:
+                    continue
+                if td.num_leaves != 1 or td.num_nodes > 1:       # a node, not a leaf
+                    found[obj] = td
+    return found
+
+
+def test_component_treedefs_tell_sibling_classes_apart():
+    """Two classes with the same fields must have different treedefs: jit's caches key on
+    them. `jax.tree_util.register_dataclass` (JAX 0.10.2) makes such treedefs compare equal
+    while their hashes differ, and a `mode="literal"` rollout was seen to run the paper law's
+    program (docs/engine.md); jaxemu registers through `register_pytree_dataclass`. Checked
+    for every registered dataclass of the package, and for the laws by name."""
+    from jaxemu.emulation.laws import FeedbackLaw, LiteralLaw, PaperLaw
+    g = je.default_gains()
+    tds = [jax.tree_util.tree_structure(L(g)) for L in (PaperLaw, LiteralLaw, FeedbackLaw)]
+    assert tds[0] != tds[1] and tds[0] != tds[2] and tds[1] != tds[2]
+    found = _jaxemu_pytree_dataclasses()
+    assert PaperLaw in found and je.Params in found and je.Trajectory in found
+    assert len(found) >= 30, len(found)
+    classes = list(found)
+    for i, a in enumerate(classes):
+        for b in classes[i + 1:]:
+            assert found[a] != found[b], (a, b)
+
+    @je.component
+    class One:
+        x: float
+
+    @je.register_pytree_dataclass
+    @__import__("dataclasses").dataclass(frozen=True)
+    class Other:
+        x: float
+
+    a, b = jax.tree_util.tree_structure(One(1.0)), jax.tree_util.tree_structure(Other(1.0))
+    assert a != b and a == jax.tree_util.tree_structure(One(2.0))
+    # the registration keeps register_dataclass's contract: paths, leaves, unflatten
+    (path, leaf), = jax.tree_util.tree_flatten_with_path(One(3.0))[0]
+    assert jax.tree_util.keystr(path) == ".x" and leaf == 3.0
+    assert jax.tree_util.tree_map(lambda v: v + 1, Other(1.0)) == Other(2.0)
+

@@ -84,7 +84,7 @@ def as_controller(c, name: str = "controller"):
         if not is_pytree_object(c):
             raise TypeError(
                 f"{name} {type(c).__name__} has init/step but is not a JAX pytree: register it "
-                "(jaxemu.component, or jax.tree_util.register_dataclass) so that its numbers "
+                "(jaxemu.component or jaxemu.register_pytree_dataclass) so that its numbers "
                 "are leaves")
         return check_finite(c, name)
     if callable(c):

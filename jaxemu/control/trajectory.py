@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.components import register_pytree_dataclass
 from ..core.params import is_concrete
 
 __all__ = ["Trajectory", "landing_trajectory", "HeightSample", "RollSample", "HeldTrajectory",
@@ -34,7 +35,7 @@ class RollSample(NamedTuple):
     d2phi: Any
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Trajectory:
     """A landing trajectory (Eq. 1, 2). Fields may be scalars or equally shaped arrays.
@@ -81,7 +82,7 @@ class Trajectory:
         return RollSample(phi, b1 + 0.0 * t, 0.0 * phi)
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class HeldTrajectory:
     """A `Trajectory` held at its end after `t_hold` [s] (the padded steps past a trajectory's

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.components import register_pytree_dataclass
 from ..core.params import is_concrete
 from .trajectory import HeightSample, HeldTrajectory, RollSample, Trajectory
 
@@ -35,7 +36,7 @@ class YawSample(NamedTuple):
     d2psi: Any
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Trajectory3D:
     """A three-dimensional landing trajectory (docs/model.md section 14). Fields may be scalars
@@ -86,7 +87,7 @@ class Trajectory3D:
         return YawSample(z, z, z)
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class HeldTrajectory3D:
     """A `Trajectory3D` held at its end after `t_hold` [s] (as the planar `HeldTrajectory`:

@@ -14,6 +14,16 @@ size, a flag; part of the compiled program's identity, validated eagerly):
         def step(self, state, t, x_s, params):
             ...
 
+Registration goes through `register_pytree_dataclass`, never `jax.tree_util.register_dataclass`
+directly: in the JAX this project runs on (0.10.2), two treedefs of *different* classes
+registered by `register_dataclass` with the same field names compare equal while their
+hashes differ (`tree_structure(PaperLaw(g)) == tree_structure(LiteralLaw(g))`), which breaks
+the hash/equality contract of jit's caches: a call could, now and then and depending on
+memory addresses, run the program compiled for a sibling class (seen: `mode="literal"`
+running the paper law's program; a 3-D run flying another law). `register_pytree_dataclass`
+registers the same flatten/unflatten with `register_pytree_with_keys`, whose treedefs
+compare the class.
+
 `check_finite(tree, name)` is the eager boundary check shared by every public entry point:
 a concrete non-finite leaf raises ValueError naming its field before anything compiles.
 """
@@ -24,7 +34,8 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["component", "static", "check_finite", "is_concrete", "leaf_paths"]
+__all__ = ["component", "static", "check_finite", "is_concrete", "leaf_paths",
+           "register_pytree_dataclass"]
 
 
 def static(default=dataclasses.MISSING, **kw):
@@ -33,14 +44,40 @@ def static(default=dataclasses.MISSING, **kw):
     return dataclasses.field(default=default, metadata=metadata, **kw)
 
 
+def register_pytree_dataclass(cls, data_fields=None, meta_fields=None):
+    """Register the dataclass `cls` as a pytree as `jax.tree_util.register_dataclass` does
+    (data fields are leaves under `GetAttrKey` paths, meta fields static, unflatten calls
+    `cls(**fields)`; by default fields with `static` metadata are meta), but through
+    `register_pytree_with_keys`, so that treedefs of different classes never compare equal
+    (see the module docstring). Usable as a decorator; returns `cls`."""
+    fields = dataclasses.fields(cls)
+    if data_fields is None:
+        data_fields = [f.name for f in fields if not f.metadata.get("static")]
+    if meta_fields is None:
+        meta_fields = [f.name for f in fields if f.metadata.get("static")]
+    data_fields, meta_fields = tuple(data_fields), tuple(meta_fields)
+    keys = tuple(jax.tree_util.GetAttrKey(n) for n in data_fields)
+
+    def flatten_with_keys(x):
+        return (tuple(zip(keys, (getattr(x, n) for n in data_fields))),
+                tuple(getattr(x, n) for n in meta_fields))
+
+    def flatten(x):
+        return (tuple(getattr(x, n) for n in data_fields),
+                tuple(getattr(x, n) for n in meta_fields))
+
+    def unflatten(meta, data):
+        return cls(**dict(zip(meta_fields, meta)), **dict(zip(data_fields, data)))
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+    return cls
+
+
 def component(cls):
     """Make `cls` a frozen dataclass registered as a pytree; `static()` fields are metadata."""
     if not dataclasses.is_dataclass(cls) or "__dataclass_fields__" not in cls.__dict__:
         cls = dataclasses.dataclass(frozen=True)(cls)
-    fields = dataclasses.fields(cls)
-    data = [f.name for f in fields if not f.metadata.get("static")]
-    meta = [f.name for f in fields if f.metadata.get("static")]
-    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+    return register_pytree_dataclass(cls)
 
 
 def is_pytree_object(x) -> bool:

@@ -15,12 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .components import is_concrete
+from .components import is_concrete, register_pytree_dataclass
 
 __all__ = ["Params", "paper_params", "mars_params", "validate_params", "is_concrete"]
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Params:
     """Constants of the spacecraft and helicopter plants (docs/model.md section 8). SI units, radians.

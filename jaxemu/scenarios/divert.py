@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..control.guidance import DivertGuidance
-from ..core.components import is_concrete
+from ..core.components import is_concrete, register_pytree_dataclass
 from ..engine.scenario import ScenarioParts, register_scenario
 from ..plants.spacecraft import spacecraft_at_rest
 
@@ -43,7 +43,7 @@ DIVERT_COLUMNS = ("z0", "tf", "y1", "t_div")
 V_ENV = 8.0
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class DivertLanding:
     """z0 [m] (positive down: negative above ground), tf [s] touchdown time, y1 [m] the new

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..control.guidance3d import DivertGuidance3D
-from ..core.components import is_concrete
+from ..core.components import is_concrete, register_pytree_dataclass
 from ..engine.scenario import ScenarioParts, register_scenario
 from ..plants.spacecraft3d import spacecraft3d_at_rest
 from .divert import LAND_HEIGHT, LAND_MISS, LAND_SPEED, V_ENV, within_envelope
@@ -38,7 +38,7 @@ DIVERT3D_OPTIONAL = ("phi0", "pitch0")
 _FIELDS = DIVERT3D_COLUMNS + DIVERT3D_OPTIONAL
 
 
-@jax.tree_util.register_dataclass
+@register_pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class DivertLanding3D:
     """z0 [m] (positive down: negative above ground), tf [s] touchdown time, (x1, y1) [m] the

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.components import register_pytree_dataclass
 from ..control.controller import TrajectoryController
 from ..control.trajectory import HeldTrajectory, Trajectory
 from ..core.params import Params
@@ -156,7 +157,7 @@ class ScenarioDist(Ranges):
         return self
 
 
-jax.tree_util.register_dataclass(
+register_pytree_dataclass(
     ScenarioDist, data_fields=[f.name for f in dataclasses.fields(ScenarioDist)], meta_fields=[])
 
 

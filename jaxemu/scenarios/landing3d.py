@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..core.components import register_pytree_dataclass
 from ..control.trajectory3d import HeldTrajectory3D, Trajectory3D
 from ..core.params import Params
 from ..engine.scenario import ScenarioParts, register_scenario
@@ -106,7 +107,7 @@ class ScenarioDist3D(ScenarioDist):
         return cls(**{**planar, **kw}).check()
 
 
-jax.tree_util.register_dataclass(
+register_pytree_dataclass(
     ScenarioDist3D, data_fields=[f.name for f in dataclasses.fields(ScenarioDist3D)],
     meta_fields=[])
 
