@@ -68,7 +68,7 @@ def feasible_grid(nz=6, nphi=5, ntf=5, z=(-300.0, -30.0), phi=(-np.pi / 5, np.pi
 #: the modules depends on it, never what runs; a module not listed counts 3 s a test.
 MODULE_SECONDS = {
     "test_tuning.py": 150, "test_identification.py": 150, "test_divert.py": 120,
-    "test_campaign.py": 100, "test_tuning3d.py": 200, "test_golden.py": 95,
+    "test_campaign.py": 100, "test_tuning3d.py": 130, "test_golden.py": 95,
     "test_simulate.py": 110, "test_adaptation.py": 75, "test_learned.py": 70,
     "test_montecarlo.py": 50, "test_benchmarks.py": 60, "test_controller.py": 60,
     "test_stability.py": 55, "test_simulate3d.py": 50, "test_divert3d.py": 45,

@@ -28,14 +28,20 @@ def _run(*args):
                           timeout=600)
 
 
+LANDING_ARGV = ["--dims", "3", "--mode", "feedback", "--steps", "2", "--batch", "3", "--z0",
+                "-8", "-4", "--tf", "2", "3", "--phi0", "-0.3", "0.3", "--pitch0", "-0.3", "0.3",
+                "--robust", "cvar", "--alpha", "0.5", "--no-progress", "--checkpoint-every",
+                "1", "--no-report"]
+
+
 @pytest.fixture(scope="module")
 def tuned(tmp_path_factory):
+    """One 2-step robust (CVaR) `tune --dims 3` on short landings, in this process (the tests
+    after it reuse its compiled programs)."""
+    from tuning.tune import main
     out = tmp_path_factory.mktemp("t3d") / "g3.json"
-    r = _run("-m", "tuning.tune", "--dims", "3", "--mode", "feedback", "--steps", "2", "--batch", "3", "--z0", "-8", "-4", "--tf", "2", "3",
-             "--phi0", "-0.3", "0.3", "--pitch0", "-0.3", "0.3", "--out", str(out),
-             "--no-progress", "--checkpoint-every", "1", "--no-report")
-    assert r.returncode == 0, r.stderr
-    return out, r.stdout
+    assert main(LANDING_ARGV + ["--out", str(out)]) == 0
+    return out, None
 
 
 def test_config_round_trip_and_refusals():
@@ -44,7 +50,8 @@ def test_config_round_trip_and_refusals():
     assert cfg.kind.name == "landing3d" and cfg.scenario_ranges == SHORT
     assert TuneConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     assert "dims" not in TuneConfig(mode="feedback").to_dict()     # planar files unchanged
-    for kw, match in ((dict(robust="mean"), "--robust"), (dict(learned="mlp"), "--learned"),
+    for kw, match in ((dict(robust="mean", spread="identified"), "--spread identified"),
+                      (dict(learned="mlp"), "--learned"),
                       (dict(protocol="paper", steps=4), "protocol 'paper'"),
                       (dict(options={"adapt": "disturbance"}), "--adapt"),
                       (dict(dims=4), "dims must be 2 or 3")):
@@ -96,6 +103,37 @@ def test_tune_writes_a_3d_file_that_simulate_replays(tuned, x64):
     tr = je.landing_trajectory_3d(-6.0, 0.1, -0.2, 2.5)
     r = je.simulate(tr, gf["gains"], je.paper_params(), mode=gf["mode"], **gf["options"])
     assert int(r.status) == 0 and float(je.tracking_errors(r).max_ez) < 0.5   # 2 steps only
+
+
+def test_robust_3d_draws_fresh_scenarios_and_plants_and_resumes_exactly(tuned, tmp_path):
+    """`--robust` in 3-D: each step's batch is fresh (scenarios with their pitch0, the planar
+    constants and the 3-D ones of ScenarioDist3D's spreads: k14 .. k17 +-10 %, k_qz and x_u
+    +-20 %), the planar draws are the planar robust batch's, and a run stopped after one
+    step and resumed ends bit for bit where the fixture's run ended."""
+    from tuning.loop import robust_batch, tune
+    raw = json.loads(tuned[0].read_text())
+    cfg = TuneConfig.from_dict(raw["config"])
+    assert cfg.robust == "cvar" and raw["config"]["loss"]["cvar_alpha"] == 0.5
+    p = je.paper_params()
+    (t1, (pl1, nom)), (t2, _) = robust_batch(cfg, 1, p), robust_batch(cfg, 2, p)
+    assert isinstance(t1, je.Trajectory3D) and nom == p
+    assert not np.array_equal(np.asarray(t1.pitch0), np.asarray(t2.pitch0))
+    assert np.all(np.abs(np.asarray(t1.pitch0)) <= 0.3) and np.all(np.asarray(t1.tf) <= 3.0)
+    for name, spread in (("k14", 0.1), ("k17", 0.1), ("k_qz", 0.2), ("x_u", 0.2),
+                         ("m_h", None)):
+        rel = np.asarray(getattr(pl1, name)) / float(getattr(p, name))
+        assert rel.shape == (3,) and np.std(rel) > 0, name
+        if spread is not None:
+            assert np.all(np.abs(rel - 1) <= spread), (name, rel)
+    planar = TuneConfig(mode="feedback", robust="cvar", alpha=0.5, batch=3, seed=cfg.seed,
+                        ranges=je.Ranges(z0=(-8.0, -4.0), phi0=(-0.3, 0.3), tf=(2.0, 3.0)))
+    t1p, (pl1p, _) = robust_batch(planar, 1, p)
+    np.testing.assert_array_equal(np.asarray(t1.z0), np.asarray(t1p.z0))
+    np.testing.assert_array_equal(np.asarray(pl1.m_h), np.asarray(pl1p.m_h))
+    part = str(tmp_path / "part.json")
+    tune(cfg, part, progress=False, stop_after=1)
+    resumed = tune(cfg, part, progress=False, resume=True)
+    assert resumed["gains"] == raw["gains"] and resumed["loss_history"] == raw["loss_history"]
 
 
 def test_report_pieces_in_3d(tuned):
@@ -268,9 +306,8 @@ def test_resume_of_a_3d_divert_run(tuned_divert, tmp_path, capsys):
     (["--dims", "3", "--bearing", "0", "1"], "--bearing sets the 3-D divert target's"),
     (["--dims", "3", "--scenario", "divert", "--y1", "-5", "5"],
      "--y1 is the planar divert target range"),
-    (["--dims", "3", "--robust", "mean"], "--robust is not available with --dims 3"),
     (["--dims", "3", "--scenario", "divert", "--track", "position", "--inversion", "coupled",
-      "--robust", "cvar"], "--robust is not available with --dims 3"),
+      "--adapt", "disturbance"], "--adapt is not available with --dims 3"),
     (["--dims", "3", "--scenario", "divert", "--reference", "desired"],
      "they need --reference spacecraft"),
 ])

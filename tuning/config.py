@@ -143,7 +143,8 @@ class TuneConfig:
         if self.dims == 2:
             return
         lacking = {"protocol 'paper' (its trial 1 is planar)": self.protocol != "joint",
-                   "--robust": self.robust is not None,
+                   "--spread identified (its covariance holds planar constants only)":
+                       self.robust is not None and self.spread == "identified",
                    "--learned": self.learned is not None,
                    "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none"}
         for what, given in lacking.items():

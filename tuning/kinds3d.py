@@ -67,7 +67,14 @@ def _heldout(r: Ranges3D, train=None):
 
 
 def _robust(key, n, r, draw):
-    raise ValueError("--robust is not available in 3-D yet (docs/3d.md)")
+    """The fresh 3-D landings of a robust step: `draw` = (planar `Scenario`s, `Extras3D`)."""
+    sc, ex = draw
+    return je.landing_trajectory_3d(sc.z0, sc.phi0, ex.pitch0, sc.tf)
+
+
+def _divert_robust(key, n, r, draw):
+    """The fresh 3-D diverts of a robust step (as the planar divert kind: fold_in(key, 1))."""
+    return sample_diverts_3d(jax.random.fold_in(key, 1), jnp.arange(n), r)
 
 
 def _columns(cols):
@@ -120,4 +127,4 @@ register_kind(ScenarioKind(
     ("z0", "tf", "x1", "y1", "t_div", "phi0", "pitch0"), "spacecraft",
     train=lambda key, n, r: sample_diverts_3d(key, np.arange(n), r),
     grid=_divert_grid, heldout=lambda r, train=None: divert3d_grid(r),
-    robust=_robust, from_columns=_divert_columns, plot=_divert_plot))
+    robust=_divert_robust, from_columns=_divert_columns, plot=_divert_plot))

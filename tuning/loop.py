@@ -163,9 +163,11 @@ def robust_batch(cfg: TuneConfig, step: int, params):
     (`ScenarioKind.robust`) and perturbed plant constants (`jaxemu.ScenarioDist`'s default
     spreads), from fold_in(seed, step)."""
     from jaxemu.scenarios.landing import ScenarioDist, perturbed_params, sample_scenarios
+    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
+    if cfg.dims == 3:
+        return _robust_batch_3d(cfg, key, params)
     r = cfg.ranges
     dist = ScenarioDist(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax)
-    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
     traj = cfg.kind.robust(key, cfg.batch, cfg.scenario_ranges, sc)
     if cfg.spread == "identified":
@@ -175,6 +177,25 @@ def robust_batch(cfg: TuneConfig, step: int, params):
         plants = jax.vmap(lambda k: spread.draw(k, params))(keys)
     else:
         plants = jax.vmap(lambda s: perturbed_params(params, s))(sc.scale)
+    return traj, (plants, params)
+
+
+def _robust_batch_3d(cfg: TuneConfig, key, params):
+    """`robust_batch` in 3-D (docs/3d.md): the planar draws of `sample_scenarios` and their
+    3-D extras (`sample_extras_3d`: pitch0 and the 3-D constants' scales, from their own
+    sub-stream) under `ScenarioDist3D`'s default spreads, over the 3-D landing ranges; the
+    scenarios of cfg's 3-D kind (`ScenarioKind.robust`), the plants perturbed in both the
+    planar and the 3-D constants."""
+    from jaxemu.scenarios.landing import perturbed_params, sample_scenarios
+    from jaxemu.scenarios.landing3d import (Ranges3D, ScenarioDist3D, perturbed_params_3d,
+                                            sample_extras_3d)
+    r = cfg.ranges3d if cfg.ranges3d is not None else Ranges3D()
+    dist = ScenarioDist3D(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax, pitch0=r.pitch0)
+    sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
+    ex = sample_extras_3d(sc, dist)
+    traj = cfg.kind.robust(key, cfg.batch, cfg.scenario_ranges, (sc, ex))
+    plants = jax.vmap(lambda s, e: perturbed_params_3d(perturbed_params(params, s), e))(
+        sc.scale, ex.scale)
     return traj, (plants, params)
 
 

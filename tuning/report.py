@@ -169,11 +169,22 @@ def format_margins(by_name: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_loss(history, path: str, title: str, stage_break: int | None = None) -> str:
+def loss_label(cfg) -> str:
+    """What the loss history is: the fixed training batch's, or each robust step's fresh
+    batch's (a new draw every step, so its ups and downs are partly the draw's), with the
+    margin penalty when there is one."""
+    what = (f"{cfg.robust} loss on each step's fresh uncertain batch" +
+            (f" (CVaR {cfg.alpha})" if cfg.robust == "cvar" else "")
+            if cfg.robust else "loss on the fixed training batch")
+    return what + (" + margin penalty" if cfg.margins is not None else "")
+
+
+def plot_loss(history, path: str, title: str, stage_break: int | None = None,
+              label: str = "training loss") -> str:
     from jaxemu.io.plots import pyplot, save_figure
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.semilogy(np.arange(1, len(history) + 1), history, lw=1.5, label="training loss")
+    ax.semilogy(np.arange(1, len(history) + 1), history, lw=1.5, label=label)
     if stage_break:
         ax.axvline(stage_break, color="k", ls=":", label="stage 2: D, D1 on the batch")
     ax.set_xlabel("optimiser step")

@@ -92,7 +92,8 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="loss: batch power mean exponent (1 = mean, larger = soft max)")
     ap.add_argument("--robust", choices=("mean", "cvar"),
                     help="fresh uncertain batch each step (model spreads of "
-                         "jaxemu.ScenarioDist); minimise its mean or CVaR")
+                         "jaxemu.ScenarioDist; with --dims 3 ScenarioDist3D's, the 3-D "
+                         "constants too); minimise its mean or CVaR")
     ap.add_argument("--alpha", type=float, default=d(0.9), help="CVaR level for --robust cvar")
     _margin_arguments(ap, d)
     ap.add_argument("--params", help="params file (docs/model.md section 12) of the helicopter model (plants and "
@@ -338,10 +339,13 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
               for name, g in (("start", start), ("tuned", tuned))}
         extra["margins"] = mg
         print(report.format_margins(mg))
+    where = f"{cfg.dims}-D {cfg.scenario}s, " if cfg.dims == 3 or cfg.scenario != "landing" \
+        else ""
     pngs = [report.plot_loss(payload["loss_history"], stem + "_loss.png",
-                             f"{cfg.mode} mode, protocol {cfg.protocol}, options "
+                             f"{where}{cfg.mode} mode, protocol {cfg.protocol}\noptions "
                              f"{cfg.options or '{}'}",
-                             cfg.steps // 2 if cfg.protocol == "paper" else None),
+                             cfg.steps // 2 if cfg.protocol == "paper" else None,
+                             label=report.loss_label(cfg)),
             report.plot_worst(cfg, tuned, ev["worst_heldout"], stem + "_worst.png",
                               params=params, options=payload["options"])]
     write_json_atomic(out, {**payload, **extra})
