@@ -2,6 +2,7 @@
 disturbances, components as pytrees with static structure, and the flat API."""
 import importlib
 import inspect
+import os
 import pkgutil
 import types
 
@@ -144,10 +145,7 @@ def _jaxemu_pytree_dataclasses():
                 x = object.__new__(obj)
                 for f in dataclasses.fields(obj):
                     object.__setattr__(x, f.name, 0.0)
-                try:
-                    td = jax.tree_util.tree_structure(x)
-                except Exception:
-                    continue
+                td = jax.tree_util.tree_structure(x)
                 if td.num_leaves != 1 or td.num_nodes > 1:       # a node, not a leaf
                     found[obj] = td
     return found
@@ -170,6 +168,23 @@ def test_component_treedefs_tell_sibling_classes_apart():
     for i, a in enumerate(classes):
         for b in classes[i + 1:]:
             assert found[a] != found[b], (a, b)
+    # each class against a stand-in with its fields registered by register_dataclass: equal
+    # treedefs only for a class registered that way (also one with unique field names)
+    from jaxemu.core.components import check_registration
+    for c in classes:
+        x = object.__new__(c)
+        for f in __import__("dataclasses").fields(c):
+            object.__setattr__(x, f.name, 0.0)
+        check_registration(x, c.__name__)           # raises TypeError for such a class
+    # and no source file registers that way (the probe in components.py aside)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for d in ("jaxemu", "tuning", "benchmarks"):
+        for dirpath, _, files in os.walk(os.path.join(root, d)):
+            for f in files:
+                if f.endswith(".py") and f != "components.py":
+                    text = open(os.path.join(dirpath, f)).read()
+                    assert "register_dataclass(" not in text and \
+                        "tree_util.register_dataclass\n" not in text, f
 
     @je.component
     class One:
@@ -187,3 +202,33 @@ def test_component_treedefs_tell_sibling_classes_apart():
     assert jax.tree_util.keystr(path) == ".x" and leaf == 3.0
     assert jax.tree_util.tree_map(lambda v: v + 1, Other(1.0)) == Other(2.0)
 
+
+
+def test_a_users_class_registered_by_register_dataclass_is_refused(params):
+    """A user's law or controller registered by `jax.tree_util.register_dataclass` (the JAX
+    defect above) is refused before anything compiles, naming the fix; the same class
+    registered by `jaxemu.register_pytree_dataclass` runs."""
+    import dataclasses
+
+    def law_class(register):
+        @register
+        @dataclasses.dataclass(frozen=True)
+        class Hold:
+            k: float
+
+            def init(self, params, model):
+                return ()
+
+            def step(self, state, obs):
+                return state, (obs.emu_coll * self.k, obs.emu_roll)
+        return Hold
+
+    bad = law_class(jax.tree_util.register_dataclass)
+    with pytest.raises(TypeError, match="register_dataclass.*jaxemu.component"):
+        je.simulate(je.paper_trial(1), je.default_gains(), params, mode=bad(1.0))
+    with pytest.raises(TypeError, match="controller Hold is registered by"):
+        je.simulate(je.paper_trial(1), je.default_gains(), params, controller=bad(1.0))
+    good = law_class(je.register_pytree_dataclass)
+    r = je.simulate(je.landing_trajectory(-20.0, 0.1, 0.5), je.default_gains(), params,
+                    mode=good(1.0))
+    assert int(r.status) == 0

@@ -128,8 +128,22 @@ def test_robust_3d_draws_fresh_scenarios_and_plants_and_resumes_exactly(tuned, t
     planar = TuneConfig(mode="feedback", robust="cvar", alpha=0.5, batch=3, seed=cfg.seed,
                         ranges=je.Ranges(z0=(-8.0, -4.0), phi0=(-0.3, 0.3), tf=(2.0, 3.0)))
     t1p, (pl1p, _) = robust_batch(planar, 1, p)
-    np.testing.assert_array_equal(np.asarray(t1.z0), np.asarray(t1p.z0))
-    np.testing.assert_array_equal(np.asarray(pl1.m_h), np.asarray(pl1p.m_h))
+    for k in ("z0", "phi0", "tf"):
+        np.testing.assert_array_equal(np.asarray(getattr(t1, k)), np.asarray(getattr(t1p, k)))
+    from jaxemu.scenarios.landing import UNCERTAIN
+    for k in UNCERTAIN:
+        np.testing.assert_array_equal(np.asarray(getattr(pl1, k)), np.asarray(getattr(pl1p, k)))
+    # diverts: fresh DivertLanding3D's inside their ranges, the same perturbed plants
+    from jaxemu.scenarios.divert3d import DivertLanding3D
+    dcfg = TuneConfig(mode="feedback", dims=3, scenario="divert", robust="mean", batch=3,
+                      seed=cfg.seed, divert_ranges3d=DIVERT_RANGES,
+                      options={"reference": "spacecraft", "inversion": "coupled",
+                               "track": "position"})
+    (d1, (dp1, _)), (d2, _) = robust_batch(dcfg, 1, p), robust_batch(dcfg, 2, p)
+    assert isinstance(d1, DivertLanding3D) and np.asarray(d1.tf).shape == (3,)
+    assert not np.array_equal(np.asarray(d1.x1), np.asarray(d2.x1))
+    assert np.all(np.hypot(np.asarray(d1.x1), np.asarray(d1.y1)) <= 6.0 + 1e-6)
+    np.testing.assert_array_equal(np.asarray(dp1.m_h), np.asarray(pl1.m_h))
     part = str(tmp_path / "part.json")
     tune(cfg, part, progress=False, stop_after=1)
     resumed = tune(cfg, part, progress=False, resume=True)
@@ -308,6 +322,8 @@ def test_resume_of_a_3d_divert_run(tuned_divert, tmp_path, capsys):
      "--y1 is the planar divert target range"),
     (["--dims", "3", "--scenario", "divert", "--track", "position", "--inversion", "coupled",
       "--adapt", "disturbance"], "--adapt is not available with --dims 3"),
+    (["--dims", "3", "--robust", "mean", "--spread", "identified"],
+     "--spread identified (its covariance holds planar constants only) is not available"),
     (["--dims", "3", "--scenario", "divert", "--reference", "desired"],
      "they need --reference spacecraft"),
 ])

@@ -30,12 +30,13 @@ a concrete non-finite leaf raises ValueError naming its field before anything co
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import numpy as np
 
 __all__ = ["component", "static", "check_finite", "is_concrete", "leaf_paths",
-           "register_pytree_dataclass"]
+           "register_pytree_dataclass", "check_registration"]
 
 
 def static(default=dataclasses.MISSING, **kw):
@@ -56,6 +57,15 @@ def register_pytree_dataclass(cls, data_fields=None, meta_fields=None):
     if meta_fields is None:
         meta_fields = [f.name for f in fields if f.metadata.get("static")]
     data_fields, meta_fields = tuple(data_fields), tuple(meta_fields)
+    init = {f.name for f in fields if f.init}
+    if set(data_fields) & set(meta_fields):
+        raise ValueError(f"{cls.__name__}: data_fields and meta_fields overlap: "
+                         f"{sorted(set(data_fields) & set(meta_fields))}")
+    if {*data_fields, *meta_fields} != init:
+        raise ValueError(f"{cls.__name__}: data_fields and meta_fields must hold every "
+                         f"dataclass field with init=True and only them (missing "
+                         f"{sorted(init - {*data_fields, *meta_fields})}, unexpected "
+                         f"{sorted({*data_fields, *meta_fields} - init)})")
     keys = tuple(jax.tree_util.GetAttrKey(n) for n in data_fields)
 
     def flatten_with_keys(x):
@@ -71,6 +81,39 @@ def register_pytree_dataclass(cls, data_fields=None, meta_fields=None):
 
     jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
     return cls
+
+
+@functools.lru_cache(maxsize=None)
+def _registered_by_register_dataclass(cls) -> bool:
+    """True when `cls`'s treedef compares equal to that of a stand-in class with the same
+    fields registered by `jax.tree_util.register_dataclass`: only a class registered that
+    way does (the JAX defect of the module docstring; False once JAX fixes it)."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    probe = dataclasses.make_dataclass("_Probe", names, frozen=True)
+    jax.tree_util.register_dataclass(probe, data_fields=names, meta_fields=[])
+    x, y = object.__new__(cls), probe(*([0.0] * len(names)))
+    for n in names:
+        object.__setattr__(x, n, 0.0)
+    try:
+        a, b = jax.tree_util.tree_structure(x), jax.tree_util.tree_structure(y)
+    except Exception:
+        return False
+    return a == b
+
+
+def check_registration(obj, name: str):
+    """TypeError when the dataclass object `obj` (a user's law, controller, disturbance,
+    scenario) is registered by `jax.tree_util.register_dataclass`, whose treedefs let jit
+    run another class's program (module docstring). Returns `obj`."""
+    cls = type(obj)
+    if (dataclasses.is_dataclass(cls) and dataclasses.fields(cls)
+            and _registered_by_register_dataclass(cls)):
+        raise TypeError(
+            f"{name} {cls.__name__} is registered by jax.tree_util.register_dataclass, whose "
+            f"treedefs of different classes with the same fields compare equal in this JAX, "
+            f"so jit could run another class's compiled program: register it with "
+            f"jaxemu.component or jaxemu.register_pytree_dataclass instead")
+    return obj
 
 
 def component(cls):
@@ -105,8 +148,10 @@ def check_finite(tree, name: str, allow_inf: tuple = ()):
 
     Tracers are skipped (inside jit/vmap/grad they come back as a rollout status instead).
     Paths ending in one of `allow_inf` may be +-inf (not NaN). Non-numeric leaves raise
-    TypeError. Returns `tree`.
+    TypeError; a dataclass `tree` registered by `jax.tree_util.register_dataclass` raises
+    TypeError (`check_registration`). Returns `tree`.
     """
+    check_registration(tree, name)
     for path, leaf in leaf_paths(tree, name):
         if isinstance(leaf, jax.core.Tracer) or leaf is None:
             continue
