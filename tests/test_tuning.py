@@ -234,6 +234,23 @@ def test_cvar_is_the_mean_of_the_worst_fraction():
     assert float(reduce_batch(per, LossConfig(worst_p=50.0))) == pytest.approx(10.0, rel=0.06)
 
 
+def test_the_peak_term_adds_the_weighted_worst_height_error(params):
+    """LossConfig.peak adds peak (max|e_z| / z_scale)^2 per trajectory, max|e_z| taken here
+    by NumPy from the stored rollout (not the metrics observer the loss reads)."""
+    from tuning.loss import trajectory_losses
+    tr = je.landing_trajectory(np.array([-20.0, -12.0]), np.array([0.3, -0.2]), 1.5)
+    g = je.default_gains("feedback")
+    e = je.simulate(tr, g, params, mode="feedback", observer=je.SaveMetrics())
+    r = je.simulate(tr, g, params, mode="feedback")
+    peak = np.max(np.abs(np.asarray(r.z_h) - np.asarray(r.z_s)), axis=1)
+    base = trajectory_losses(e, LossConfig(z_scale=0.01))
+    with_peak = trajectory_losses(e, LossConfig(z_scale=0.01, peak=3.0))
+    np.testing.assert_allclose(np.asarray(with_peak - base), 3.0 * (peak / 0.01) ** 2,
+                               rtol=1e-4)
+    with pytest.raises(ValueError, match="peak must be >= 0"):
+        LossConfig(peak=-1.0)
+
+
 def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):
     import signal
     import time

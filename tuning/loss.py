@@ -33,7 +33,9 @@ class LossConfig:
     of the squared stick excess beyond its limit (a differentiable measure of saturation time).
     worst_p: batch reduction, 1 = mean, > 1 = power mean (soft maximum). cvar_alpha: if > 0,
     the batch loss is the CVaR at level alpha instead: the mean of the worst (1 - alpha)
-    fraction of the trajectories (at least one)."""
+    fraction of the trajectories (at least one). peak [-]: weight of (max|e_z| / z_scale)^2,
+    each trajectory's worst height error (a minimax term in time: its gradient is the worst
+    sample's; the mean-square terms weigh a short early peak little)."""
     z_scale: float = 1.0
     phi_scale: float = 0.01
     y_scale: float = 1.0
@@ -41,12 +43,13 @@ class LossConfig:
     saturation: float = 0.0
     worst_p: float = 1.0
     cvar_alpha: float = 0.0
+    peak: float = 0.0
 
     def __post_init__(self):
         for f in ("z_scale", "phi_scale", "y_scale"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"{f} must be > 0, got {getattr(self, f)}")
-        for f in ("effort", "saturation"):
+        for f in ("effort", "saturation", "peak"):
             if not getattr(self, f) >= 0:
                 raise ValueError(f"{f} must be >= 0, got {getattr(self, f)}")
         if not self.worst_p >= 1:
@@ -88,6 +91,8 @@ def trajectory_losses(e: je.TrackingErrors, cfg: LossConfig, track: str = "attit
         loss = loss + cfg.effort * e.mse_stick_rate
     if cfg.saturation:
         loss = loss + cfg.saturation * e.mse_excess
+    if cfg.peak:
+        loss = loss + cfg.peak * (e.max_ez / cfg.z_scale) ** 2
     return loss
 
 
