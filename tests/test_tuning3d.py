@@ -150,6 +150,27 @@ def test_robust_3d_draws_fresh_scenarios_and_plants_and_resumes_exactly(tuned, t
     assert resumed["gains"] == raw["gains"] and resumed["loss_history"] == raw["loss_history"]
 
 
+def test_the_yaw_scale_weighs_the_yaw_term_alone():
+    """LossConfig.psi_scale replaces phi_scale on the 3-D yaw term only: the loss changes by
+    mean((psi_h - psi_s)^2) (1/psi_scale^2 - 1/phi_scale^2), that mean taken by NumPy from the
+    stored rollout; None leaves the loss as it was; a planar run refuses the option."""
+    from tuning.loss import LossConfig, trajectory_losses
+    tr = je.landing_trajectory_3d(np.array([-8.0, -5.0]), np.array([0.2, -0.1]),
+                                  np.array([-0.2, 0.25]), 2.0)
+    g, p = je.default_gains_3d("feedback"), je.paper_params()
+    e = je.simulate(tr, g, p, mode="feedback", observer=je.SaveMetrics())
+    r = je.simulate(tr, g, p, mode="feedback")
+    mse_psi = np.mean((np.asarray(r.psi_h) - np.asarray(r.psi_s)) ** 2, axis=1)
+    base = trajectory_losses(e, LossConfig(phi_scale=0.005))
+    np.testing.assert_array_equal(np.asarray(base), np.asarray(
+        trajectory_losses(e, LossConfig(phi_scale=0.005, psi_scale=None))))
+    yaw = trajectory_losses(e, LossConfig(phi_scale=0.005, psi_scale=0.05))
+    np.testing.assert_allclose(np.asarray(base - yaw),
+                               mse_psi * (1 / 0.005**2 - 1 / 0.05**2), rtol=1e-3)
+    with pytest.raises(ValueError, match="needs --dims 3"):
+        TuneConfig(mode="feedback", loss=LossConfig(psi_scale=0.05))
+
+
 def test_report_pieces_in_3d(tuned):
     """The report's table has the 3-D columns and its margins cover the four loops (the
     full report runs the 315-case held-out set: docs/3d.md's runs, not the suite)."""

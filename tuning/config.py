@@ -141,6 +141,8 @@ class TuneConfig:
         if isinstance(self.dims, bool) or self.dims not in DIMS:
             raise ValueError(f"dims must be 2 or 3, got {self.dims!r}")
         if self.dims == 2:
+            if self.loss.psi_scale is not None:
+                raise ValueError("--psi-scale is the 3-D yaw error's scale: it needs --dims 3")
             return
         lacking = {"protocol 'paper' (its trial 1 is planar)": self.protocol != "joint",
                    "--spread identified (its covariance holds planar constants only)":

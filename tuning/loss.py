@@ -35,7 +35,8 @@ class LossConfig:
     the batch loss is the CVaR at level alpha instead: the mean of the worst (1 - alpha)
     fraction of the trajectories (at least one). peak [-]: weight of (max|e_z| / z_scale)^2,
     each trajectory's worst height error (a minimax term in time: its gradient is the worst
-    sample's; the mean-square terms weigh a short early peak little)."""
+    sample's; the mean-square terms weigh a short early peak little). psi_scale [rad]: the 3-D
+    yaw error's scale (None: phi_scale, as before it existed)."""
     z_scale: float = 1.0
     phi_scale: float = 0.01
     y_scale: float = 1.0
@@ -44,11 +45,14 @@ class LossConfig:
     worst_p: float = 1.0
     cvar_alpha: float = 0.0
     peak: float = 0.0
+    psi_scale: float | None = None
 
     def __post_init__(self):
         for f in ("z_scale", "phi_scale", "y_scale"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"{f} must be > 0, got {getattr(self, f)}")
+        if self.psi_scale is not None and not self.psi_scale > 0:
+            raise ValueError(f"psi_scale must be > 0, got {self.psi_scale}")
         for f in ("effort", "saturation", "peak"):
             if not getattr(self, f) >= 0:
                 raise ValueError(f"{f} must be >= 0, got {getattr(self, f)}")
@@ -69,15 +73,21 @@ class LossAux(NamedTuple):
 def _error_terms(e, cfg: LossConfig, track: str):
     """The emulation-error part. Planar: mse_ez / z_scale^2 + mse_ephi / phi_scale^2 (with
     track="position" mse_ey / y_scale^2 instead of the roll). 3-D (`TrackingErrors3D`):
-    mse_ez / z_scale^2 + (mse_ephi + mse_etheta + mse_epsi) / phi_scale^2, with
+    mse_ez / z_scale^2 + (mse_ephi + mse_etheta + mse_epsi) / phi_scale^2 (mse_epsi over
+    psi_scale^2 when it is set), with
     track="position" (mse_ex + mse_ey) / y_scale^2 + mse_epsi / phi_scale^2 instead of the
     attitude (roll and pitch are whatever the thrust vector needs)."""
     if isinstance(e, je.TrackingErrors3D):
         m = e.mse
-        if track == "position":
-            second = (m["ex"] + m["ey"]) / cfg.y_scale**2 + m["epsi"] / cfg.phi_scale**2
+        if cfg.psi_scale is None:          # the original form, term for term
+            if track == "position":
+                second = (m["ex"] + m["ey"]) / cfg.y_scale**2 + m["epsi"] / cfg.phi_scale**2
+            else:
+                second = (m["ephi"] + m["etheta"] + m["epsi"]) / cfg.phi_scale**2
         else:
-            second = (m["ephi"] + m["etheta"] + m["epsi"]) / cfg.phi_scale**2
+            yaw = m["epsi"] / cfg.psi_scale**2
+            second = ((m["ex"] + m["ey"]) / cfg.y_scale**2 if track == "position"
+                      else (m["ephi"] + m["etheta"]) / cfg.phi_scale**2) + yaw
         return m["ez"] / cfg.z_scale**2 + second
     second = (e.mse_ey / cfg.y_scale**2 if track == "position"
               else e.mse_ephi / cfg.phi_scale**2)

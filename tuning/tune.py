@@ -88,6 +88,8 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
     ap.add_argument("--phi-scale", type=float, default=d(0.01), help="loss: e_phi scale [rad]")
     ap.add_argument("--effort", type=float, default=d(0.0), help="loss: stick-rate weight")
     ap.add_argument("--saturation", type=float, default=d(0.0), help="loss: stick-excess weight")
+    ap.add_argument("--psi-scale", type=float, default=d(None),
+                    help="loss: e_psi scale [rad] of a 3-D run (default: --phi-scale)")
     ap.add_argument("--peak", type=float, default=d(0.0),
                     help="loss: weight of each landing's (max|e_z| / z-scale)^2 (minimax in time)")
     ap.add_argument("--worst-p", type=float, default=d(1.0),
@@ -204,7 +206,7 @@ def _config_from_args(a) -> TuneConfig:
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
                "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt}
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p,
-                      peak=a.peak)
+                      peak=a.peak, psi_scale=a.psi_scale)
     margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,
                                  a.min_delay_margin)
     model = None
@@ -237,6 +239,7 @@ _FLAG_FIELDS = {
     "z_scale": lambda c: c.loss.z_scale, "phi_scale": lambda c: c.loss.phi_scale,
     "effort": lambda c: c.loss.effort, "saturation": lambda c: c.loss.saturation,
     "worst_p": lambda c: c.loss.worst_p, "peak": lambda c: c.loss.peak,
+    "psi_scale": lambda c: c.loss.psi_scale,
     "robust": lambda c: c.robust,
     "alpha": lambda c: c.alpha, "checkpoint_every": lambda c: c.checkpoint_every,
     "min_gain_margin": lambda c: c.margins and c.margins.min_gain_margin_db,
