@@ -186,16 +186,15 @@ def _robust_batch_3d(cfg: TuneConfig, key, params):
     sub-stream) under `ScenarioDist3D`'s default spreads, over the 3-D landing ranges; the
     scenarios of cfg's 3-D kind (`ScenarioKind.robust`), the plants perturbed in both the
     planar and the 3-D constants."""
-    from jaxemu.scenarios.landing import perturbed_params, sample_scenarios
-    from jaxemu.scenarios.landing3d import (Ranges3D, ScenarioDist3D, perturbed_params_3d,
+    from jaxemu.scenarios.landing import sample_scenarios
+    from jaxemu.scenarios.landing3d import (Ranges3D, ScenarioDist3D, perturbed_plant_3d,
                                             sample_extras_3d)
     r = cfg.ranges3d if cfg.ranges3d is not None else Ranges3D()
     dist = ScenarioDist3D(z0=r.z0, phi0=r.phi0, tf=r.tf, amax=r.amax, pitch0=r.pitch0)
     sc = sample_scenarios(key, jnp.arange(cfg.batch), dist)
     ex = sample_extras_3d(sc, dist)
     traj = cfg.kind.robust(key, cfg.batch, cfg.scenario_ranges, (sc, ex))
-    plants = jax.vmap(lambda s, e: perturbed_params_3d(perturbed_params(params, s), e))(
-        sc.scale, ex.scale)
+    plants = jax.vmap(lambda s, e: perturbed_plant_3d(params, s, e))(sc.scale, ex.scale)
     return traj, (plants, params)
 
 

@@ -79,15 +79,13 @@ def _error_terms(e, cfg: LossConfig, track: str):
     attitude (roll and pitch are whatever the thrust vector needs)."""
     if isinstance(e, je.TrackingErrors3D):
         m = e.mse
-        if cfg.psi_scale is None:          # the original form, term for term
-            if track == "position":
-                second = (m["ex"] + m["ey"]) / cfg.y_scale**2 + m["epsi"] / cfg.phi_scale**2
-            else:
-                second = (m["ephi"] + m["etheta"] + m["epsi"]) / cfg.phi_scale**2
+        psi = cfg.phi_scale if cfg.psi_scale is None else cfg.psi_scale
+        if track == "position":
+            second = (m["ex"] + m["ey"]) / cfg.y_scale**2 + m["epsi"] / psi**2
+        elif cfg.psi_scale is None:        # one sum over the three angles, as before psi_scale
+            second = (m["ephi"] + m["etheta"] + m["epsi"]) / cfg.phi_scale**2
         else:
-            yaw = m["epsi"] / cfg.psi_scale**2
-            second = ((m["ex"] + m["ey"]) / cfg.y_scale**2 if track == "position"
-                      else (m["ephi"] + m["etheta"]) / cfg.phi_scale**2) + yaw
+            second = (m["ephi"] + m["etheta"]) / cfg.phi_scale**2 + m["epsi"] / psi**2
         return m["ez"] / cfg.z_scale**2 + second
     second = (e.mse_ey / cfg.y_scale**2 if track == "position"
               else e.mse_ephi / cfg.phi_scale**2)

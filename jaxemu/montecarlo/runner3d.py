@@ -27,8 +27,8 @@ from ..engine.loop import rollout
 from ..engine.observers3d import SaveMetrics3D
 from ..engine.simulation import LEARNED_PLANAR_ONLY
 from ..engine.simulation3d import check_3d, landing_loop_3d
-from ..scenarios.landing import UNCERTAIN, perturbed_params, sample_scenarios
-from ..scenarios.landing3d import (UNCERTAIN_3D, ScenarioDist3D, perturbed_params_3d,
+from ..scenarios.landing import UNCERTAIN, sample_scenarios
+from ..scenarios.landing3d import (UNCERTAIN_3D, ScenarioDist3D, perturbed_plant_3d,
                                    sample_extras_3d)
 from .chunks import (METRICS_3D, MonteCarloResult, check_run, chunk_for, gusts_of, run_chunks,
                      summarise_metrics)
@@ -38,7 +38,7 @@ __all__ = ["monte_carlo_3d", "run_scenarios_3d", "refusal_3d", "METRICS_3D"]
 
 def _run_scenario_3d(sc, ex, law, params, controller, dist, options, *, n):
     traj = landing_trajectory_3d(sc.z0, sc.phi0, ex.pitch0, sc.tf)
-    plant = perturbed_params_3d(perturbed_params(params, sc.scale), ex.scale)
+    plant = perturbed_plant_3d(params, sc.scale, ex.scale)
     loop = landing_loop_3d(traj, law, plant, options, model=params, controller=controller,
                            disturbance=gusts_of(dist, options.dt), dh0=sc.dh0, dphi0=sc.dphi0)
     e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics3D(dt=options.dt))

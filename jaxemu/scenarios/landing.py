@@ -157,8 +157,7 @@ class ScenarioDist(Ranges):
         return self
 
 
-register_pytree_dataclass(
-    ScenarioDist, data_fields=[f.name for f in dataclasses.fields(ScenarioDist)], meta_fields=[])
+register_pytree_dataclass(ScenarioDist)          # every field a leaf
 
 
 def mars_dist(**kw) -> ScenarioDist:

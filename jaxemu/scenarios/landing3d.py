@@ -18,10 +18,10 @@ from ..control.trajectory3d import HeldTrajectory3D, Trajectory3D
 from ..core.params import Params
 from ..engine.scenario import ScenarioParts, register_scenario
 from ..plants.spacecraft3d import TrajectoryController3D, spacecraft3d_at_rest
-from .landing import Ranges, ScenarioDist
+from .landing import Ranges, ScenarioDist, perturbed_params
 
 __all__ = ["Landing3DType", "Ranges3D", "ScenarioDist3D", "UNCERTAIN_3D", "SPREAD_3D_STREAM",
-           "Extras3D", "sample_extras_3d", "perturbed_params_3d"]
+           "Extras3D", "sample_extras_3d", "perturbed_params_3d", "perturbed_plant_3d"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,9 +107,7 @@ class ScenarioDist3D(ScenarioDist):
         return cls(**{**planar, **kw}).check()
 
 
-register_pytree_dataclass(
-    ScenarioDist3D, data_fields=[f.name for f in dataclasses.fields(ScenarioDist3D)],
-    meta_fields=[])
+register_pytree_dataclass(ScenarioDist3D)        # every field a leaf
 
 
 class Extras3D(NamedTuple):
@@ -135,6 +133,12 @@ def perturbed_params_3d(params: Params, scale) -> Params:
     """`params` with each UNCERTAIN_3D constant multiplied by `scale[i]` (traceable)."""
     return dataclasses.replace(params, **{n: getattr(params, n) * scale[i]
                                           for i, n in enumerate(UNCERTAIN_3D)})
+
+
+def perturbed_plant_3d(params: Params, scale, scale_3d) -> Params:
+    """A 3-D scenario's helicopter: the planar UNCERTAIN constants scaled by `scale` (its
+    `Scenario.scale`), then the UNCERTAIN_3D ones by `scale_3d` (its `Extras3D.scale`)."""
+    return perturbed_params_3d(perturbed_params(params, scale), scale_3d)
 
 
 class Landing3DType:
