@@ -1,7 +1,16 @@
 import os
 import tempfile
 
-import jax
+#: XLA flags of every test process (set before JAX starts its backend; the CLI subprocesses the
+#: tests start inherit them). XLA:CPU's legacy elemental emitters instead of its fusion emitters:
+#: the suite is compile-bound, and they compile a program about 1.5x faster (a 3-D
+#: `simulate`, a tuning step) while running it up to 2x slower. The results agree: the golden
+#: arrays, written by the default compiler, are matched to 1e-12 (test_golden.py). What users
+#: run is not changed (docs/testing.md, "Suite time").
+TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+
+import jax  # noqa: E402  (after XLA_FLAGS)
 import numpy as np
 import pytest
 
@@ -19,6 +28,26 @@ os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"      # the subprocesses too
 jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def run_with_default_compiler(module: str, func: str) -> dict:
+    """`func()` of the test module `module` (tests/<module>.py) run in a child interpreter that
+    compiles with XLA's default flags (this run's TEST_XLA_FLAGS removed): for the checks that
+    hold bit for bit only under the compiler users run. `func` returns a JSON-able dict, which
+    comes back; a failing child raises AssertionError with its stderr."""
+    import json
+    import subprocess
+    import sys
+    flags = os.environ.get("XLA_FLAGS", "").replace(TEST_XLA_FLAGS, "").strip()
+    here = os.path.dirname(os.path.abspath(__file__))
+    code = (f"import json, sys; sys.path.insert(0, {here!r}); import {module} as m; "
+            f"print('RESULT ' + json.dumps(m.{func}()))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600, cwd=os.path.dirname(here),
+                       env={**os.environ, "XLA_FLAGS": flags})
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and lines, r.stderr[-3000:]
+    return json.loads(lines[-1][len("RESULT "):])
 
 
 def lapack_calls(hlo: str) -> list[str]:

@@ -39,9 +39,7 @@ MAP = {"h": ("z", -1), "v": ("vz", -1), "phi": ("phi", 1), "p": ("p", 1),
        "theta0": ("theta0", 1), "dtheta0": ("dtheta0", 1), "y": ("y", 1), "v_y": ("vy", 1)}
 
 
-@pytest.mark.parametrize("gusts", [False, True])
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_in_the_plane_it_is_the_planar_helicopter_bit_for_bit(dtype, gusts):
+def _in_the_plane(dtype, gusts):
     """k_qz = 0, the plane's initial state (x = theta = psi = 0, at rest there), planar sticks
     (delta_pitch = delta_yaw = 0), 400 steps of 0.01 s: every planar state equals its 3-D
     counterpart exactly (h = -z, v = -vz, v_y = vy; with gusts, the planar wind (w up, v
@@ -64,6 +62,36 @@ def test_in_the_plane_it_is_the_planar_helicopter_bit_for_bit(dtype, gusts):
         for f in ("x", "vx", "theta", "q", "psi", "r"):
             assert float(jnp.max(jnp.abs(getattr(x3, f)))) == 0.0, f
         assert float(x2f.y) > 5.0 and abs(float(x2f.h) - 80.0) > 0.5   # it really flew
+
+
+CASES = [(d, g) for d in ("float64", "float32") for g in (False, True)]
+
+
+def in_the_plane_cases():
+    """Every case of `_in_the_plane`: {"dtype-gusts": "" if it holds, else the failure}."""
+    out = {}
+    for dtype, gusts in CASES:
+        try:
+            _in_the_plane(dtype, gusts)
+            out[f"{dtype}-{gusts}"] = ""
+        except AssertionError as e:
+            out[f"{dtype}-{gusts}"] = str(e)[:2000]
+    return out
+
+
+@pytest.fixture(scope="module")
+def in_the_plane():
+    """The cases under the compiler users run: the suite's own XLA flags (tests/conftest.py,
+    TEST_XLA_FLAGS: the legacy emitters, faster to compile) round the two programs apart in
+    the last bit, the default compiler does not."""
+    from conftest import run_with_default_compiler
+    return run_with_default_compiler("test_helicopter3d", "in_the_plane_cases")
+
+
+@pytest.mark.parametrize("dtype,gusts", CASES)
+def test_in_the_plane_it_is_the_planar_helicopter_bit_for_bit(dtype, gusts, in_the_plane):
+    """`_in_the_plane` holds exactly (XLA's default flags, in a child interpreter)."""
+    assert in_the_plane[f"{dtype}-{gusts}"] == ""
 
 
 def test_torque_reaction_yaws_a_climbing_helicopter(x64):

@@ -134,8 +134,8 @@ def test_one_and_four_host_devices_give_identical_results():
             outs.append(json.loads(json.dumps({"devices": r.info["devices"], "m": {
                 k: v.tolist() for k, v in r.metrics.items()}})))
             continue
-        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}",
-               "PYTHONPATH": ROOT}
+        flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={count}"
+        env = {**os.environ, "XLA_FLAGS": flags.strip(), "PYTHONPATH": ROOT}  # this run's own too
         r = subprocess.run([sys.executable, "-c", _SCRIPT], env=env, capture_output=True,
                            text=True, timeout=300, cwd=ROOT)
         assert r.returncode == 0, r.stderr[-2000:]
