@@ -251,6 +251,40 @@ def test_the_peak_term_adds_the_weighted_worst_height_error(params):
         LossConfig(peak=-1.0)
 
 
+@pytest.mark.parametrize("n_steps, count, expected", [
+    (256, 10 ** 6, None),                 # short horizon: never rematerialised
+    (1000, 64, None),                     # a tuner's batch: 64k trajectory-steps
+    (2000, 1024, None),                   # 2.048M <= 2^21
+    (2000, 1049, 45),                     # 2.098M > 2^21: ceil(sqrt(2000)) = 45
+    (100000, 1, None),                    # one long trajectory: 1e5 <= 2^21
+    (100000, 256, 317),                   # the memory benchmark's row: ceil(sqrt(1e5))
+])
+def test_batch_loss_rematerialises_only_above_the_trajectory_step_bound(
+        monkeypatch, params, n_steps, count, expected):
+    """`batch_loss(checkpoint="auto")` hands `simulate` the segment of the documented rule
+    (None up to REMAT_ABOVE = 2^21 trajectory-steps or 256 steps, else ceil(sqrt(n)),
+    written out here), counting every trajectory of a batch of any shape; an explicit
+    segment is passed through. The spy stops before anything is traced."""
+    import tuning.loss as tl
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def spy(*a, checkpoint=None, **k):
+        seen.append(checkpoint)
+        raise Stop
+
+    monkeypatch.setattr(tl.je, "simulate", spy)
+    tr = je.landing_trajectory(np.full((1, count), -20.0), 0.0, 3.0)    # shape (1, count)
+    for checkpoint in ("auto", 7):
+        with pytest.raises(Stop):
+            batch_loss(je.default_gains("feedback"), tr, params, LossConfig(),
+                       mode="feedback", n_steps=n_steps, options={}, checkpoint=checkpoint)
+    assert seen == [expected, 7]
+    assert tl.REMAT_ABOVE == 2 ** 21
+
+
 def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):
     import signal
     import time

@@ -105,20 +105,20 @@ def _stages(cfg: TuneConfig, train):
 
 
 _STATIC = ("mode", "n_steps", "options", "loss", "batched", "margins", "margin_weight",
-           "height_scales")
+           "height_scales", "checkpoint")
 
 
 def _loss(tree, batch, params, controller, *, mode, n_steps, options, loss, batched=False,
-          margins=None, margin_weight=1.0, height_scales=(1.0,)):
+          margins=None, margin_weight=1.0, height_scales=(1.0,), checkpoint="auto"):
     """The loss of a tuned tree (`start_tree`). `params` is a (plant, model) pair when
     `batched` (one plant per trajectory). With `margins`, the margin penalty of the nominal
-    model's loops is added."""
+    model's loops is added. `checkpoint`: `batch_loss`'s rematerialisation segment."""
     gains, numeric = split_tree(tree)
     options = _unhashed(options)
     plant, model = params if batched else (params, None)
     value, aux = batch_loss(gains, batch, plant, loss, mode=mode, n_steps=n_steps,
                             options=dict(options), model=model, params_batched=batched,
-                            controller=controller, numeric=numeric)
+                            controller=controller, numeric=numeric, checkpoint=checkpoint)
     if margins is not None:        # the PID's loops: a learned feed-forward is outside them
         nominal = model if batched else plant
         opts, loops = dict(options), split_learned(numeric)[0]
@@ -137,6 +137,7 @@ def _value_and_grad(theta, scales, batch, params, controller, **static):
 @functools.partial(jax.jit, static_argnames=_STATIC + ("treedef",))
 def _hessian_diagonal(v0, batch, params, controller, treedef=None, **static):
     treedef = jax.tree_util.tree_structure(je.default_gains()) if treedef is None else treedef
+    static = {**static, "checkpoint": None}   # forward over forward: no residuals to save
     f = lambda v: _loss(jax.tree_util.tree_unflatten(treedef, [v[i] for i in range(v.shape[0])]),
                         batch, params, controller, **static)[0]
     return hessian_diagonal(f, v0)

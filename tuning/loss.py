@@ -1,6 +1,7 @@
-"""The tuning loss, on the rollout engine's metrics-only path (`observer=SaveMetrics()`, with
-`checkpoint` segments), so its memory does not grow with the horizon but for one carry a
-segment.
+"""The tuning loss, on the rollout engine's metrics-only path (`observer=SaveMetrics()`); a
+gradient over a large enough batch and horizon rematerialises the scan in `checkpoint`
+segments, so its memory does not grow with the horizon but for one carry a segment
+(`checkpoint_segment`).
 
 Per trajectory (`jaxemu.engine.metrics`' means over its valid samples and input steps):
     mse_ez / z_scale^2 + mse_ephi / phi_scale^2 + effort * mse_stick_rate
@@ -114,10 +115,23 @@ def reduce_batch(per, cfg: LossConfig):
     return top * jnp.mean((per / top) ** cfg.worst_p) ** (1.0 / cfg.worst_p)
 
 
-def checkpoint_segment(n_steps: int) -> int | None:
-    """Rematerialisation segment of a gradient over n steps: ceil(sqrt(n)) (memory
-    ~ 2 sqrt(n) step carries instead of n steps of residuals); None for short horizons."""
-    return None if n_steps <= 256 else int(math.ceil(math.sqrt(n_steps)))
+#: Trajectory-steps (batch x horizon) up to which a gradient keeps every step's residuals
+#: instead of rematerialising (`checkpoint_segment`). Measured (`python -m benchmarks.memory
+#: --tuning-loss`, docs/performance.md "Rematerialisation only when it pays"): the residuals
+#: of the tuning loss's gradient take 105 B a trajectory-step (planar feedback, reference
+#: spacecraft) and 414 B (3-D), so this bound is at most ~0.9 GiB; below it the
+#: rematerialised program took 1.6-2x the tracing and 2.6-2.9x the compile time for nothing
+#: (a tuner's batch of 64 landings of 20 s is 128k trajectory-steps).
+REMAT_ABOVE = 2 ** 21
+
+
+def checkpoint_segment(n_steps: int, batch: int = 1) -> int | None:
+    """Rematerialisation segment of a gradient over `batch` trajectories of n steps:
+    ceil(sqrt(n)) (memory ~ 2 sqrt(n) step carries instead of n steps of residuals) when
+    batch x n exceeds `REMAT_ABOVE` and n > 256; None (no rematerialisation) otherwise."""
+    if n_steps <= 256 or n_steps * max(1, int(batch)) <= REMAT_ABOVE:
+        return None
+    return int(math.ceil(math.sqrt(n_steps)))
 
 
 def merged_numeric(options: dict, numeric: dict) -> dict:
@@ -138,12 +152,13 @@ def batch_loss(gains: je.Gains, batch: je.Trajectory, params: je.Params, cfg: Lo
     trajectory along the same leading axis (robust tuning over model uncertainty), while
     `model` (default: nominal `params`) stays unbatched. `controller` replaces Eq. 6 (any
     controller of `jaxemu.control.controller`); `checkpoint` is the rematerialisation segment
-    ("auto": `checkpoint_segment(n_steps)`). `numeric`: numeric simulate options given as
+    ("auto": `checkpoint_segment(n_steps, batch size)`). `numeric`: numeric simulate options given as
     traced values (track_weight, lateral_gains), e.g. while they are tuned."""
     opts = {**OPTIONS, **options, **merged_numeric(options, numeric or {})}
     if params_batched and model is None:
         raise ValueError("params_batched=True needs an unbatched nominal model")
-    seg = checkpoint_segment(n_steps) if checkpoint == "auto" else checkpoint
+    count = math.prod(batch.shape)
+    seg = checkpoint_segment(n_steps, count) if checkpoint == "auto" else checkpoint
     sim = lambda tr, p: je.simulate(tr, gains, p, mode=mode, n_steps=n_steps, model=model,
                                     controller=controller, checkpoint=seg,
                                     observer=je.SaveMetrics(), **opts)
