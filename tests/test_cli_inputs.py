@@ -69,6 +69,7 @@ ROWS = [
     ("tune", "--y1 1 5 --out g.json", r"--y1 .*--scenario divert"),
     ("tune", "--scenario divert --out g.json", r"need --reference spacecraft"),
     ("tune", "--resume --out missing.json", r"cannot read gains file 'missing.json'"),
+    ("tune", "--spread identified --out g.json", r"--spread identified .*needs --robust"),
     ("margins", "{G} --json {X}/m.json", r"--json .*afile is a file"),
     ("margins", "{G} --plot {X}/m.png", r"--plot .*afile is a file"),
     ("margins", "{G} --plot-time {X}/t.png --along -100 0 10", r"--plot-time .*afile"),

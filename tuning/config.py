@@ -130,6 +130,9 @@ class TuneConfig:
             raise ValueError("--track position needs --mode feedback")
         if self.spread not in ("uniform", "identified"):
             raise ValueError(f"spread must be 'uniform' or 'identified', got {self.spread!r}")
+        if self.spread == "identified" and self.robust is None:
+            raise ValueError("--spread identified draws the plants of --robust's fresh batches: "
+                             "it needs --robust mean or --robust cvar")
         if self.spread == "identified" and not (self.model and self.model.get("std")):
             raise ValueError("--spread identified needs --params FILE with an identified "
                              "spread (std, correlation)")
