@@ -4,6 +4,7 @@ compile <= 2x the planar's).
 
     python -m benchmarks.simulate3d [--smoke] [--batches 64 4096] [--mode feedback]
                                     [--reference desired]
+    python -m benchmarks.simulate3d --elementwise     # ns per element of sin, cos, exp, tanh
 
 Both are `jaxemu.simulate` with `observer=SaveMetrics()` (tracking errors only) on the same
 batch of 10 s landings (1000 steps) of the default ranges, float32, the same stick law and
@@ -52,6 +53,23 @@ def rates(B, tf, mode, reference):
             "compile_ratio": (f3 - b3) / max(f2 - b2, 1e-9)}
 
 
+def elementwise(n=4096 * 3, steps=1000):
+    """ns per element of XLA's sin, cos, sin + cos, exp and tanh, each in a scan of `steps`
+    steps over n float32 numbers (x <- x + 1e-3 f(x)); the `x / 2` row is the scan's own cost.
+    Best of 5 after the compile run (docs/3d.md "Speed": where the 3-D step's time goes)."""
+    x0 = jnp.asarray(np.random.default_rng(0).uniform(-0.6, 0.6, n), jnp.float32)
+    fns = {"x / 2": lambda x: 0.5 * x, "sin": jnp.sin, "cos": jnp.cos,
+           "sin + cos": lambda x: jnp.sin(x) + jnp.cos(x), "exp": jnp.exp, "tanh": jnp.tanh}
+    rows = []
+    for name, f in fns.items():
+        body = lambda c, _, f=f: (c + 1e-3 * f(c), None)
+        run = jax.jit(lambda a, body=body: jax.lax.scan(body, a, None, length=steps)[0])
+        _, best, _ = timed(run, x0, repeat=5)
+        rows.append({"function": name, "ns_per_element": best / (n * steps) * 1e9})
+        print(f"{name:10s} {rows[-1]['ns_per_element']:6.2f} ns per element", flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks.simulate3d",
                                  description=__doc__.split("\n\n")[0])
@@ -59,7 +77,14 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, nargs="+", default=[64, 4096])
     ap.add_argument("--mode", default="feedback", choices=je.MODES)
     ap.add_argument("--reference", default="desired", choices=je.REFERENCES)
+    ap.add_argument("--elementwise", action="store_true",
+                    help="only the cost per element of sin, cos, exp, tanh (float32)")
     a = ap.parse_args(argv)
+    if a.elementwise:
+        if a.smoke:
+            ap.error("--elementwise has no smoke mode")
+        print("wrote", write_results("simulate3d_elementwise", {"rows": elementwise()}, False))
+        return 0
     if any(b < 1 for b in a.batches):
         ap.error("--batches: every batch must be >= 1")
     batches, tf = ([4], 0.5) if a.smoke else (a.batches, 10.0)

@@ -77,3 +77,17 @@ def test_benchmark_smoke_mode_runs(name, smoke_runs):
     out = os.path.join(ROOT, "benchmarks", "results", f"{name}_smoke.json")
     d = json.load(open(out))
     assert "machine" in d
+
+
+@pytest.mark.parametrize("name, argv, match", [
+    ("memory", ["--tuning-loss", "--smoke"], "--tuning-loss has no smoke mode"),
+    ("simulate3d", ["--elementwise", "--smoke"], "--elementwise has no smoke mode"),
+    ("simulate3d", ["--batches", "0"], "--batches: every batch must be >= 1"),
+])
+def test_benchmark_modes_without_a_smoke_run_refuse_it_before_anything_runs(
+        capsys, name, argv, match):
+    import importlib
+    main = importlib.import_module(f"benchmarks.{name}").main
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and match in capsys.readouterr().err
