@@ -85,9 +85,19 @@ def test_benchmark_smoke_mode_runs(name, smoke_runs):
     ("simulate3d", ["--batches", "0"], "--batches: every batch must be >= 1"),
 ])
 def test_benchmark_modes_without_a_smoke_run_refuse_it_before_anything_runs(
-        capsys, name, argv, match):
+        monkeypatch, capsys, name, argv, match):
+    """Exit 2 with the message; what would measure or write is replaced by a tripwire, so a
+    refusal gone fails here without running the benchmark or overwriting its results."""
     import importlib
-    main = importlib.import_module(f"benchmarks.{name}").main
+    mod = importlib.import_module(f"benchmarks.{name}")
+
+    def tripwire(*a, **k):
+        raise AssertionError(f"benchmarks.{name} {argv} ran instead of refusing")
+
+    for attr in ("write_results", "rates", "elementwise", "_tuning_loss_table", "one"):
+        if hasattr(mod, attr):
+            monkeypatch.setattr(mod, attr, tripwire)
+    monkeypatch.setattr(subprocess, "run", tripwire)
     with pytest.raises(SystemExit) as e:
-        main(argv)
+        mod.main(argv)
     assert e.value.code == 2 and match in capsys.readouterr().err

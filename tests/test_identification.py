@@ -242,6 +242,12 @@ def test_the_params_file_round_trips_into_tune_evaluate_and_montecarlo(tmp_path,
                       "mean", "--out", g, "--no-progress", "--no-report"]) == 0
     gf = json.load(open(g))
     assert gf["config"]["model"]["params"]["k_nl"] == pytest.approx(pf["params"].k_nl)
+    # a robust run's --spread restated on resume (without --robust) is no conflict
+    assert tune_main(["--resume", "--out", g, "--spread", "identified", "--params", heli,
+                      "--no-progress", "--no-report"]) == 0
+    from tuning.config import TuneConfig      # a file from before the refusal: spread unused
+    old = TuneConfig.from_dict({**gf["config"], "robust": None})
+    assert old.robust is None and old.spread == "uniform"
     assert ev_main([g, "--params", heli, "--json", str(tmp_path / "e.json")]) == 0
     js = tmp_path / "mc.json"
     assert mc_main(["--n", "8", "--gains", g, "--params", heli, "--spread", "identified",

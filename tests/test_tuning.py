@@ -255,6 +255,8 @@ def test_the_peak_term_adds_the_weighted_worst_height_error(params):
     (256, 10 ** 6, None),                 # short horizon: never rematerialised
     (1000, 64, None),                     # a tuner's batch: 64k trajectory-steps
     (2000, 1024, None),                   # 2.048M <= 2^21
+    (2048, 1024, None),                   # exactly 2^21: not above the bound
+    (257, 10 ** 5, 17),                   # just over 256 steps: ceil(sqrt(257))
     (2000, 1049, 45),                     # 2.098M > 2^21: ceil(sqrt(2000)) = 45
     (100000, 1, None),                    # one long trajectory: 1e5 <= 2^21
     (100000, 256, 317),                   # the memory benchmark's row: ceil(sqrt(1e5))
@@ -264,7 +266,8 @@ def test_batch_loss_rematerialises_only_above_the_trajectory_step_bound(
     """`batch_loss(checkpoint="auto")` hands `simulate` the segment of the documented rule
     (None up to REMAT_ABOVE = 2^21 trajectory-steps or 256 steps, else ceil(sqrt(n)),
     written out here), counting every trajectory of a batch of any shape; an explicit
-    segment is passed through. The spy stops before anything is traced."""
+    segment is passed through; the curvature's forward-over-forward program gets None even
+    where the rule would segment. The spy stops before anything is traced."""
     import tuning.loss as tl
     seen = []
 
@@ -283,6 +286,15 @@ def test_batch_loss_rematerialises_only_above_the_trajectory_step_bound(
                        mode="feedback", n_steps=n_steps, options={}, checkpoint=checkpoint)
     assert seen == [expected, 7]
     assert tl.REMAT_ABOVE == 2 ** 21
+    if expected is not None and n_steps == 2000:   # the curvature program: never segmented
+        from tuning.loop import _hashed, _hessian_diagonal
+        from tuning.optim import flat
+        seen.clear()
+        with pytest.raises(Stop):
+            _hessian_diagonal(jnp.asarray(flat(je.default_gains("feedback"))), tr, params,
+                              je.as_controller(None), mode="feedback", n_steps=n_steps,
+                              options=_hashed({}), loss=LossConfig())
+        assert seen == [None]
 
 
 def test_sigterm_leaves_a_valid_resumable_checkpoint(tmp_path):

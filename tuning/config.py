@@ -216,6 +216,8 @@ class TuneConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "TuneConfig":
         d = dict(d)
+        if d.get("robust") is None and d.get("spread") == "identified":
+            d["spread"] = "uniform"     # files from before that was refused: it was unused
         d["loss"] = LossConfig(**d["loss"])
         if d.get("margins") is not None:
             d["margins"] = MarginRequirements(**d["margins"])

@@ -119,16 +119,19 @@ def reduce_batch(per, cfg: LossConfig):
 #: instead of rematerialising (`checkpoint_segment`). Measured (`python -m benchmarks.memory
 #: --tuning-loss`, docs/performance.md "Rematerialisation only when it pays"): the residuals
 #: of the tuning loss's gradient take 105 B a trajectory-step (planar feedback, reference
-#: spacecraft) and 414 B (3-D), so this bound is at most ~0.9 GiB; below it the
-#: rematerialised program took 1.6-2x the tracing and 2.6-2.9x the compile time for nothing
-#: (a tuner's batch of 64 landings of 20 s is 128k trajectory-steps).
+#: spacecraft) and 414 B (3-D feedback), float32, so at this bound ~0.2 and ~0.8 GiB (twice
+#: that in float64; other modes and options were not measured); below it the rematerialised
+#: program took 1.6-1.7x the tracing and 2.6-2.9x the compile time for nothing (a tuner's
+#: batch of 64 landings of 20 s is 128k trajectory-steps).
 REMAT_ABOVE = 2 ** 21
 
 
 def checkpoint_segment(n_steps: int, batch: int = 1) -> int | None:
     """Rematerialisation segment of a gradient over `batch` trajectories of n steps:
     ceil(sqrt(n)) (memory ~ 2 sqrt(n) step carries instead of n steps of residuals) when
-    batch x n exceeds `REMAT_ABOVE` and n > 256; None (no rematerialisation) otherwise."""
+    batch x n exceeds `REMAT_ABOVE` and n > 256; None (no rematerialisation) otherwise.
+    Changed 2026-12-22: before, every n > 256 was segmented whatever the batch (the old
+    `checkpoint_segment(n)` is now `checkpoint_segment(n, 1)`, None up to 2^21 steps)."""
     if n_steps <= 256 or n_steps * max(1, int(batch)) <= REMAT_ABOVE:
         return None
     return int(math.ceil(math.sqrt(n_steps)))

@@ -265,6 +265,8 @@ _FLAG_FIELDS = {
 def _resume_conflicts(argv, a, stored: TuneConfig, stored_x64: bool) -> list[str]:
     """Explicitly given options whose value differs from the stored configuration."""
     given = vars(_parser(suppress=True).parse_args(argv))
+    if "robust" not in given:      # e.g. --spread identified restated for a stored robust run
+        a = argparse.Namespace(**{**vars(a), "robust": stored.robust})
     fresh = _config_from_args(a)
     out = []
     for name in given:
