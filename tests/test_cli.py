@@ -15,6 +15,7 @@ def test_reproduce_writes_table_and_figures(tmp_path, capsys):
     out = capsys.readouterr().out
     rows = [l.split() for l in out.splitlines() if l.strip().startswith(("paper", "literal", "feedback"))]
     assert len(rows) == 6
+    assert "e_y: the lateral distance helicopter - spacecraft" in out      # not an alarm
     paper1 = [r for r in rows if r[0] == "paper" and r[1] == "1"][0]
     assert float(paper1[2]) == pytest.approx(3.9, rel=0.1)
     pngs = sorted(p.name for p in tmp_path.iterdir())

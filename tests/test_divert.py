@@ -303,13 +303,14 @@ def _gains(tmp_path):
     return p
 
 
-def test_evaluate_writes_cases_and_rollouts_that_replay(tmp_path):
+def test_evaluate_writes_cases_and_rollouts_that_replay(tmp_path, capsys):
     from tuning.evaluate import NPZ_KEYS, main
     csv = tmp_path / "s.csv"
     csv.write_text("z0,tf,y1,t_div,phi0\n-60,14,20,4,0.0\n-30,10,-5,2,0.1\n")
     out, npz = tmp_path / "e.json", tmp_path / "r.npz"
     assert main([_gains(tmp_path), "--scenarios", str(csv), "--json", str(out),
                  "--save-rollouts", str(npz)]) == 0
+    assert "not emulated" not in capsys.readouterr().out     # track position: e_y is emulated
     cases = json.load(open(out))["cases"]
     assert [c["y1"] for c in cases] == [20.0, -5.0]
     for c in cases:

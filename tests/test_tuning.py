@@ -473,7 +473,9 @@ def test_tune_cli_adapt_records_the_option_and_its_tuned_numbers_and_evaluate_fl
     res = tmp_path / "res.json"
     capsys.readouterr()
     assert evaluate.main([out, "--cases", str(csv), "--json", str(res)]) == 0
-    assert "'adapt': 'disturbance'" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "'adapt': 'disturbance'" in printed
+    assert "max|e_y|: lateral distance helicopter - spacecraft, not emulated" in printed
     cases = json.load(open(res))["cases"]
     assert len(cases) == 2
     p = je.paper_params()

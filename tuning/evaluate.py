@@ -42,7 +42,7 @@ from .batches import default_ranges, read_cases
 from .kinds import kind_of, scenario_kind
 from .kinds3d import read_cases_3d
 
-__all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS"]
+__all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS", "LATERAL_NOTE"]
 
 CASE_KEYS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "max_roll_h")
 #: 3-D (docs/3d.md): the planar keys and the new channels' errors.
@@ -56,6 +56,10 @@ NPZ_KEYS_3D = ("t",) + tuple(f"{c}_{s}" for s in "sh" for c in _COORDS) + NPZ_IN
 LANDING_KEYS = ("landing_miss_y", "touchdown_speed", "landed")
 NPZ_KEYS = ("t", "f1", "f2", "delta_coll", "delta_roll", "z_s", "y_s", "phi_s", "z_h", "y_h",
             "phi_h")
+
+#: The footnote under a table whose lateral column is not emulated (track="attitude").
+LATERAL_NOTE = ("{col}: lateral distance helicopter - spacecraft, not emulated with track "
+                "'attitude' (the default; --track position emulates it: docs/divert.md)")
 
 
 def _columns(cases):
@@ -224,6 +228,9 @@ def main(argv=None) -> int:
     if "max_etheta" in summ:
         print("  max|e_theta| {max_etheta:.4g} rad   max|e_psi| {max_epsi:.4g} rad   max|e_x| "
               "{max_ex:.4g} m   max horizontal {max_ehor:.4g} m".format(**summ))
+    if options.get("track", je.OPTIONS["track"]) != "position":
+        cols = "max|e_x|, max|e_y|, max horizontal" if "max_etheta" in summ else "max|e_y|"
+        print("  " + LATERAL_NOTE.format(col=cols))
     if "landed" in summ:
         miss = ("horizontal miss" if "max_etheta" in summ else "|y_s(tf) - y1|")
         print(f"  landed {{landed}} of {{n}}   max {miss} {{max_landing_miss_y:.3g}} m   max "

@@ -8,7 +8,7 @@ import numpy as np
 import jaxemu as je
 from jaxemu.io.gainsfile import decode_tree
 
-from .evaluate import evaluate_cases, summarise
+from .evaluate import LATERAL_NOTE, evaluate_cases, summarise
 from .optim import from_theta
 
 __all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials",
@@ -61,9 +61,17 @@ def paper_trials(cfg, gains_by_name: dict, params=None) -> dict:
     return out
 
 
-def format_table(ev: dict) -> str:
+def format_table(ev: dict, lateral_tracked: bool = True) -> str:
+    """The report's table; without `lateral_tracked` (track "attitude") a footnote says that
+    the lateral column is not an emulation error the run tried to keep small."""
     if "max_etheta" in ev["tuned"]["heldout"]:
-        return _format_table_3d(ev)
+        table, col = _format_table_3d(ev), "max|e_xy|"
+    else:
+        table, col = _format_table_2d(ev), "max|e_y|"
+    return table if lateral_tracked else table + "\n" + LATERAL_NOTE.format(col=col)
+
+
+def _format_table_2d(ev: dict) -> str:
     divert = "landed" in ev["tuned"]["heldout"]
     head = (f"{'gains':>6} {'set':>8} {'n':>4} {'max|e_z| m':>11} {'rms e_z m':>10} "
             f"{'max|e_phi| rad':>15} {'rms e_phi rad':>14} {'max|e_y| m':>11} {'diverged':>8}"

@@ -331,7 +331,7 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
     params = cfg.params()
     ev = report.evaluation(cfg, train, start, tuned, tuned_options=payload["options"],
                            params=params)
-    print(report.format_table(ev))
+    print(report.format_table(ev, lateral_tracked=cfg.track == "position"))
     stem = os.path.splitext(out)[0]
     extra = {"evaluation": ev}
     if cfg.protocol == "paper":

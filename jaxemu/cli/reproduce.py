@@ -113,7 +113,9 @@ def main(argv=None) -> int:
         return 0
     rows = reproduce(args.out, args.inversion, params)
     print(format_table(rows))
-    print(f"\nfigures: {os.path.abspath(args.out)}/trial{{1,2}}_{{paper,literal,feedback}}.png")
+    print("\ne_y: the lateral distance helicopter - spacecraft (the paper's emulation tracks "
+          "height and roll, not lateral position; docs/model.md section 7)")
+    print(f"figures: {os.path.abspath(args.out)}/trial{{1,2}}_{{paper,literal,feedback}}.png")
     return 0
 
 
