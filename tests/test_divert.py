@@ -384,7 +384,9 @@ def test_tune_monte_carlo_and_tradeoff_on_diverts(tmp_path, capsys):
     assert gf["scenario"]["kind"] == "divert" and "track" not in gf["scenario"]
     assert set(gf["gains"]) == set(je.Gains._fields)
     js = tmp_path / "mc.json"
+    capsys.readouterr()
     assert mc_main(["--n", "8", "--scenario", "divert", "--gains", out, "--json", str(js)]) == 0
+    assert "not emulated" not in capsys.readouterr().out       # track position: no footnote
     d = json.load(open(js))
     # the spacecraft lands on all 8: its closed loop (guidance and spacecraft plant) is
     # untouched by the Monte-Carlo's spreads and gusts (all on the helicopter), and the guidance

@@ -173,6 +173,8 @@ def test_bad_inputs_are_rejected(kw, match):
 def test_cli_writes_json_and_png(tmp_path, capsys):
     out, png = tmp_path / "mc.json", tmp_path / "mc.png"
     assert main(["--n", "16", "--json", str(out), "--plot", str(png), "--chunk", "8"]) == 0
+    assert ("max_ey: lateral distance helicopter - spacecraft, not emulated with track "
+            "'attitude'") in capsys.readouterr().out      # the default track: a footnote
     d = json.load(open(out))
     assert set(d["summary"]["max_ez"]) == {"mean", "std", "p50", "p90", "p99", "max"}
     assert len(d["worst"]) == 10 and d["info"]["devices"] >= 1

@@ -33,7 +33,8 @@ from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
 from jaxemu.core.components import check_finite
-from jaxemu.core.options import NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS, Options
+from jaxemu.core.options import (LATERAL_NOTE, NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS,
+                                  Options)
 from jaxemu.emulation.learned import as_learned, describe_options
 
 from jaxemu.scenarios.divert3d import read_scenarios_3d
@@ -42,7 +43,7 @@ from .batches import default_ranges, read_cases
 from .kinds import kind_of, scenario_kind
 from .kinds3d import read_cases_3d
 
-__all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS", "LATERAL_NOTE"]
+__all__ = ["evaluate_cases", "summarise", "rollout_arrays", "main", "NPZ_KEYS"]
 
 CASE_KEYS = ("max_ez", "rms_ez", "max_ephi", "rms_ephi", "max_ey", "max_roll_h")
 #: 3-D (docs/3d.md): the planar keys and the new channels' errors.
@@ -56,10 +57,6 @@ NPZ_KEYS_3D = ("t",) + tuple(f"{c}_{s}" for s in "sh" for c in _COORDS) + NPZ_IN
 LANDING_KEYS = ("landing_miss_y", "touchdown_speed", "landed")
 NPZ_KEYS = ("t", "f1", "f2", "delta_coll", "delta_roll", "z_s", "y_s", "phi_s", "z_h", "y_h",
             "phi_h")
-
-#: The footnote under a table whose lateral column is not emulated (track="attitude").
-LATERAL_NOTE = ("{col}: lateral distance helicopter - spacecraft, not emulated with track "
-                "'attitude' (the default; --track position emulates it: docs/divert.md)")
 
 
 def _columns(cases):

@@ -8,7 +8,9 @@ import numpy as np
 import jaxemu as je
 from jaxemu.io.gainsfile import decode_tree
 
-from .evaluate import LATERAL_NOTE, evaluate_cases, summarise
+from jaxemu.core.options import LATERAL_NOTE
+
+from .evaluate import evaluate_cases, summarise
 from .optim import from_theta
 
 __all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials",
