@@ -187,7 +187,7 @@ def test_report_pieces_in_3d(tuned):
     assert "max|e_theta|" in table and "max|e_psi|" in table and f"{s['max_etheta']:.4g}" in table
     assert report.format_table(ev, lateral_tracked=False) == (
         table + "\nmax|e_xy|: lateral distance helicopter - spacecraft, not emulated with track "
-        "'attitude' (the default; --track position emulates it: docs/divert.md)")
+        "'attitude' (the default; `tune --track position` emulates it: docs/divert.md)")
     mg = report.margins_summary(cfg, gf["gains"], 0.3)
     assert set(mg["hover"]) == {"height", "roll", "pitch", "yaw"}
 

@@ -16,8 +16,8 @@ from .components import component, static
 
 
 __all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "LATERAL_NOTE", "OPTIONS",
-           "STATIC_OPTIONS", "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL", "check_inversion",
-           "check_reference", "check_track", "check_dt", "check_positive_int", "check_bool",
+           "STATIC_OPTIONS", "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL",
+           "check_inversion", "check_reference", "check_track", "check_dt", "check_positive_int", "check_bool",
            "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
            "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains"]
 
@@ -34,7 +34,7 @@ TRACKS = ("attitude", "position")
 #: The footnote every command line prints under its lateral error columns when track is not
 #: "position" (those columns are then not emulation errors anything tried to keep small).
 LATERAL_NOTE = ("{col}: lateral distance helicopter - spacecraft, not emulated with track "
-                "'attitude' (the default; --track position emulates it: docs/divert.md)")
+                "'attitude' (the default; `tune --track position` emulates it: docs/divert.md)")
 
 #: `jaxemu.simulate` keywords a gains file's "options" may hold, with their defaults.
 #: STATIC_OPTIONS are structure (static); NUMERIC_OPTIONS are numbers (leaves: changing them
