@@ -5,6 +5,7 @@ compile <= 2x the planar's).
     python -m benchmarks.simulate3d [--smoke] [--batches 64 4096] [--mode feedback]
                                     [--reference desired]
     python -m benchmarks.simulate3d --elementwise     # ns per element of sin, cos, exp, tanh
+    python -m benchmarks.simulate3d --aot [--batches 64 4096]   # compile alone, fresh processes
 
 Both are `jaxemu.simulate` with `observer=SaveMetrics()` (tracking errors only) on the same
 batch of 10 s landings (1000 steps) of the default ranges, float32, the same stick law and
@@ -14,6 +15,9 @@ reference; the planar and 3-D programs alternate in the same process. The first 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 
 import jax
@@ -30,7 +34,8 @@ def _cases(B, seed=0):
     return (r.uniform(-200.0, -50.0, B), r.uniform(-0.6, 0.6, B), r.uniform(-0.6, 0.6, B))
 
 
-def rates(B, tf, mode, reference):
+def programs(B, tf, mode, reference):
+    """{"planar": (fn, args), "3d": (fn, args)}: the two programs the benchmark compares."""
     z0, phi0, pitch0 = (jnp.asarray(a, jnp.float32) for a in _cases(B))
     p = je.paper_params()
     n = int(round(tf / 0.01))
@@ -46,11 +51,49 @@ def rates(B, tf, mode, reference):
         tr = je.landing_trajectory_3d(z0, phi0, pitch0, jnp.full_like(z0, tf))
         return je.simulate(tr, je.default_gains_3d(mode), p, **kw).max_ez
 
-    f2, b2, _ = timed(jax.jit(planar), z0, phi0)
-    f3, b3, _ = timed(jax.jit(spatial), z0, phi0, pitch0)
+    return {"planar": (planar, (z0, phi0)), "3d": (spatial, (z0, phi0, pitch0))}
+
+
+def rates(B, tf, mode, reference):
+    progs = programs(B, tf, mode, reference)
+    n = int(round(tf / 0.01))
+    f2, b2, _ = timed(jax.jit(progs["planar"][0]), *progs["planar"][1])
+    f3, b3, _ = timed(jax.jit(progs["3d"][0]), *progs["3d"][1])
     return {"batch": B, "steps": n, "planar_rate": B * n / b2, "rate_3d": B * n / b3,
             "ratio": b2 / b3, "planar_first_s": f2, "first_3d_s": f3,
             "compile_ratio": (f3 - b3) / max(f2 - b2, 1e-9)}
+
+
+# One program's ahead-of-time tracing, lowering and XLA compile, in a fresh process (no warm
+# caches): `jax.jit(fn).trace(*args)`, `.lower()`, `.compile()`, each timed.
+_AOT_CHILD = r"""
+import json, sys, time
+import jax
+from benchmarks.simulate3d import programs
+B, which, mode, reference = int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4]
+fn, args = programs(B, 10.0, mode, reference)[which]
+t0 = time.perf_counter(); traced = jax.jit(fn).trace(*args)
+t1 = time.perf_counter(); lowered = traced.lower()
+t2 = time.perf_counter(); lowered.compile()
+t3 = time.perf_counter()
+print(json.dumps({"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2}))
+"""
+
+
+def aot(B, mode, reference, repeat=2):
+    """Tracing + lowering + compile seconds of the planar and the 3-D program at batch B (10 s
+    landings), each the best of `repeat` fresh processes, and the 3-D / planar ratio of the sum."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    row = {"batch": B}
+    for which in ("planar", "3d"):
+        runs = [json.loads(subprocess.run(
+            [sys.executable, "-c", _AOT_CHILD, str(B), which, mode, reference],
+            capture_output=True, text=True, check=True, env={**os.environ, "PYTHONPATH": root},
+        ).stdout.strip().splitlines()[-1]) for _ in range(repeat)]
+        best = min(runs, key=lambda r: r["trace_s"] + r["lower_s"] + r["compile_s"])
+        row[which] = {**best, "total_s": best["trace_s"] + best["lower_s"] + best["compile_s"]}
+    row["ratio"] = row["3d"]["total_s"] / row["planar"]["total_s"]
+    return row
 
 
 def elementwise(n=4096 * 3, steps=1000):
@@ -79,7 +122,25 @@ def main(argv=None):
     ap.add_argument("--reference", default="desired", choices=je.REFERENCES)
     ap.add_argument("--elementwise", action="store_true",
                     help="only the cost per element of sin, cos, exp, tanh (float32)")
+    ap.add_argument("--aot", action="store_true",
+                    help="only the tracing, lowering and compile time of both programs, each "
+                         "in fresh processes (no run)")
     a = ap.parse_args(argv)
+    if a.aot:
+        if a.smoke:
+            ap.error("--aot has no smoke mode")
+        if any(b < 1 for b in a.batches):
+            ap.error("--batches: every batch must be >= 1")
+        rows = []
+        for B in a.batches:
+            r = aot(B, a.mode, a.reference)
+            rows.append(r)
+            print(f"batch {B:6d}: trace + lower + compile planar {r['planar']['total_s']:.2f} s "
+                  f"(compile {r['planar']['compile_s']:.2f} s), 3-D {r['3d']['total_s']:.2f} s "
+                  f"(compile {r['3d']['compile_s']:.2f} s): ratio {r['ratio']:.2f}x", flush=True)
+        print("wrote", write_results("simulate3d_aot", {"mode": a.mode, "reference": a.reference,
+                                                        "rows": rows}, False))
+        return 0
     if a.elementwise:
         if a.smoke:
             ap.error("--elementwise has no smoke mode")

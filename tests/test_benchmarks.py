@@ -82,6 +82,7 @@ def test_benchmark_smoke_mode_runs(name, smoke_runs):
 @pytest.mark.parametrize("name, argv, match", [
     ("memory", ["--tuning-loss", "--smoke"], "--tuning-loss has no smoke mode"),
     ("simulate3d", ["--elementwise", "--smoke"], "--elementwise has no smoke mode"),
+    ("simulate3d", ["--aot", "--smoke"], "--aot has no smoke mode"),
     ("simulate3d", ["--batches", "0"], "--batches: every batch must be >= 1"),
 ])
 def test_benchmark_modes_without_a_smoke_run_refuse_it_before_anything_runs(
@@ -94,7 +95,7 @@ def test_benchmark_modes_without_a_smoke_run_refuse_it_before_anything_runs(
     def tripwire(*a, **k):
         raise AssertionError(f"benchmarks.{name} {argv} ran instead of refusing")
 
-    for attr in ("write_results", "rates", "elementwise", "_tuning_loss_table", "one"):
+    for attr in ("write_results", "rates", "elementwise", "aot", "_tuning_loss_table", "one"):
         if hasattr(mod, attr):
             monkeypatch.setattr(mod, attr, tripwire)
     monkeypatch.setattr(subprocess, "run", tripwire)
