@@ -126,11 +126,12 @@ def main(argv=None):
                     help="only the tracing, lowering and compile time of both programs, each "
                          "in fresh processes (no run)")
     a = ap.parse_args(argv)
+    for flag in ("aot", "elementwise"):
+        if getattr(a, flag) and a.smoke:
+            ap.error(f"--{flag} has no smoke mode")
+    if (a.aot or not a.elementwise) and any(b < 1 for b in a.batches):   # --elementwise: none
+        ap.error("--batches: every batch must be >= 1")
     if a.aot:
-        if a.smoke:
-            ap.error("--aot has no smoke mode")
-        if any(b < 1 for b in a.batches):
-            ap.error("--batches: every batch must be >= 1")
         rows = []
         for B in a.batches:
             r = aot(B, a.mode, a.reference)
@@ -142,12 +143,8 @@ def main(argv=None):
                                                         "rows": rows}, False))
         return 0
     if a.elementwise:
-        if a.smoke:
-            ap.error("--elementwise has no smoke mode")
         print("wrote", write_results("simulate3d_elementwise", {"rows": elementwise()}, False))
         return 0
-    if any(b < 1 for b in a.batches):
-        ap.error("--batches: every batch must be >= 1")
     batches, tf = ([4], 0.5) if a.smoke else (a.batches, 10.0)
     rows = []
     for B in batches:

@@ -33,8 +33,8 @@ from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
 from jaxemu.core.components import check_finite
-from jaxemu.core.options import (LATERAL_NOTE, NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS,
-                                  Options)
+from jaxemu.core.options import (NUMERIC_OPTIONS, OPTIONS, STATIC_OPTIONS, Options,
+                                  lateral_note)
 from jaxemu.emulation.learned import as_learned, describe_options
 
 from jaxemu.scenarios.divert3d import read_scenarios_3d
@@ -225,9 +225,10 @@ def main(argv=None) -> int:
     if "max_etheta" in summ:
         print("  max|e_theta| {max_etheta:.4g} rad   max|e_psi| {max_epsi:.4g} rad   max|e_x| "
               "{max_ex:.4g} m   max horizontal {max_ehor:.4g} m".format(**summ))
-    if options.get("track", je.OPTIONS["track"]) != "position":
-        cols = "max|e_x|, max|e_y|, max horizontal" if "max_etheta" in summ else "max|e_y|"
-        print("  " + LATERAL_NOTE.format(col=cols))
+    note = lateral_note(options, "max|e_x|, max|e_y|, max horizontal" if "max_etheta" in summ
+                        else "max|e_y|")
+    if note:
+        print("  " + note)
     if "landed" in summ:
         miss = ("horizontal miss" if "max_etheta" in summ else "|y_s(tf) - y1|")
         print(f"  landed {{landed}} of {{n}}   max {miss} {{max_landing_miss_y:.3g}} m   max "

@@ -27,7 +27,7 @@ from tqdm import tqdm
 from ..emulation.laws import MODES, default_gains
 from ..io.gainsfile import GainsFileError, load_gains_file
 from ..core.jsonio import check_output_paths, png_path, write_json_atomic
-from ..core.options import LATERAL_NOTE
+from ..core.options import lateral_note
 from ..core.params import mars_params, paper_params
 from ..scenarios.landing import ScenarioDist, mars_dist
 from ..scenarios.landing3d import ScenarioDist3D
@@ -282,9 +282,10 @@ def _report(a, res, *, gains, mode, opts, params, spread, dist, drift, divert):
     print(f"diverged {c['diverged']}; max|e_z| within 0.1 m: {c['within_0.1m']}, 1 m: "
           f"{c['within_1m']}, 5 m: {c['within_5m']} of {c['n']}"
           + (f"; landed {c['landed']}" if "landed" in c else ""))
-    if opts.get("track", "attitude") != "position":
-        lateral = [k for k in ("max_ex", "max_ey", "max_ehor") if s.get(k) is not None]
-        print(LATERAL_NOTE.format(col=", ".join(lateral)))
+    note = lateral_note(opts, ", ".join(k for k in ("max_ex", "max_ey", "max_ehor")
+                                        if s.get(k) is not None))
+    if note:
+        print(note)
     if a.json_out:
         out = {"summary": s, "worst": worst(res, by="max_ey" if divert else "max_ez"),
                "info": info, "preset": a.preset, "scenario": a.scenario,

@@ -15,10 +15,10 @@ import numpy as np
 from .components import component, static
 
 
-__all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "LATERAL_NOTE", "OPTIONS",
-           "STATIC_OPTIONS", "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL",
-           "check_inversion", "check_reference", "check_track", "check_dt", "check_positive_int", "check_bool",
-           "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
+__all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "LATERAL_NOTE", "lateral_note",
+           "OPTIONS", "STATIC_OPTIONS", "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL",
+           "check_inversion", "check_reference", "check_track", "check_dt", "check_positive_int",
+           "check_bool", "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
            "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains"]
 
 #: Reference-stick inversions (docs/model.md section 5).
@@ -35,6 +35,12 @@ TRACKS = ("attitude", "position")
 #: "position" (those columns are then not emulation errors anything tried to keep small).
 LATERAL_NOTE = ("{col}: lateral distance helicopter - spacecraft, not emulated with track "
                 "'attitude' (the default; `tune --track position` emulates it: docs/divert.md)")
+
+
+def lateral_note(options: dict, col: str) -> str | None:
+    """`LATERAL_NOTE` for the columns `col` when `options`' track (default `OPTIONS`') is not
+    "position"; None when the lateral position is emulated."""
+    return None if {**OPTIONS, **options}["track"] == "position" else LATERAL_NOTE.format(col=col)
 
 #: `jaxemu.simulate` keywords a gains file's "options" may hold, with their defaults.
 #: STATIC_OPTIONS are structure (static); NUMERIC_OPTIONS are numbers (leaves: changing them
