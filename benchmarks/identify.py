@@ -40,7 +40,7 @@ TRUTH = {"act_a1": 1.1, "act_a0": 0.9, "act_b0": 0.92, "k_nl": 1.08, "z_w": 0.9,
          "k12": 0.93, "k13": 1.1}
 
 
-def _rhs(t, x, coll, roll, p, tau_roll=0.0, wind_y=0.0):
+def helicopter_rhs(t, x, coll, roll, p, tau_roll=0.0, wind_y=0.0):
     """docs/model.md section 3 in plain NumPy; with tau_roll > 0 a first-order roll actuator
     lag (state x[8], the roll stick the rotor sees) and wind_y a steady lateral wind [m/s]:
     two effects the identified model lacks."""
@@ -61,7 +61,7 @@ def reference_flight(p, seconds: float, seed: int, *, rate: float = 50.0, jitter
     and a PRBS on the roll stick, the sticks held from each log time to the next (docs/model.md
     section 12's zero-order hold at the log's own, jittered, rate), each interval integrated
     by solve_ivp (DOP853, rtol 1e-10), the states sampled at the log's times. `tau_roll`,
-    `wind_y`: effects the identified model lacks (`_rhs`)."""
+    `wind_y`: effects the identified model lacks (`helicopter_rhs`)."""
     from scipy.integrate import solve_ivp
     rng = np.random.default_rng(1000 + seed)
     n = int(round(seconds * rate)) + 1
@@ -83,7 +83,8 @@ def reference_flight(p, seconds: float, seed: int, *, rate: float = 50.0, jitter
         coll[k] = trim + 0.05 * e - 0.04 * x[1] + 0.01 * integ + ex_c[k]
         roll[k] = (-0.02 * x[6] - 0.05 * x[7] - x[2]) - 0.2 * x[3] + ex_r[k]
         if k < n - 1:
-            x = solve_ivp(_rhs, (t[k], t[k + 1]), x, method="DOP853", rtol=1e-10, atol=1e-12,
+            x = solve_ivp(helicopter_rhs, (t[k], t[k + 1]), x, method="DOP853", rtol=1e-10,
+                          atol=1e-12,
                           args=(coll[k], roll[k], p, tau_roll, wind_y)).y[:, -1]
             integ += e * (t[k + 1] - t[k])
     return t, coll, roll, X

@@ -108,7 +108,7 @@ MODULE_SECONDS = {
     "test_helicopter.py": 4, "test_spacecraft.py": 4, "test_trajectory.py": 1,
     "test_params.py": 1, "test_kinematics.py": 1, "test_cli_inputs.py": 1,
     "test_jsonio.py": 1, "test_integrate.py": 1, "test_stability3d.py": 1,
-    "test_reference3d.py": 1, "test_montecarlo3d.py": 90,
+    "test_reference3d.py": 1, "test_montecarlo3d.py": 90, "test_bound.py": 12,
 }
 
 
@@ -151,3 +151,53 @@ def pytest_xdist_make_scheduler(config, log):
             super()._assign_work_unit(node)
 
     return HeaviestModuleFirst(config, log)
+
+
+# ------------------------------------------------------------------ compile census (opt-in)
+
+#: JAXEMU_COMPILE_CENSUS=DIR: every test process appends one JSON line per JAX compile-log
+#: record (tracing, lowering, XLA compile with its time, persistent-cache hits, the program's
+#: argument shapes) to DIR/<pid>.jsonl, tagged with the running test's node id. Off by default;
+#: `python tests/_census.py DIR` sums it by program and by test (docs/testing.md, "Suite time").
+_CENSUS = os.environ.get("JAXEMU_COMPILE_CENSUS")
+if _CENSUS:
+    import json as _json
+    import logging as _logging
+    import time as _time
+
+    class _CensusHandler(_logging.Handler):
+        test = "(collection)"
+
+        def __init__(self):
+            super().__init__(_logging.DEBUG)
+            os.makedirs(_CENSUS, exist_ok=True)
+            self.f = open(os.path.join(_CENSUS, f"{os.getpid()}.jsonl"), "a")
+
+        def emit(self, record):
+            try:
+                msg = record.getMessage()
+            except Exception:                      # noqa: BLE001
+                return
+            self.f.write(_json.dumps({"test": self.test, "t": _time.time(),
+                                      "msg": msg[:600]}) + "\n")
+            self.f.flush()
+
+    _census = _CensusHandler()
+    jax.config.update("jax_log_compiles", True)
+    for _name in ("jax._src.dispatch", "jax._src.interpreters.pxla", "jax._src.pjit",
+                  "jax._src.compiler"):
+        _lg = _logging.getLogger(_name)
+        _lg.addHandler(_census)
+        _lg.propagate = False                      # not printed: the census file has it
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_setup(item):
+        _census.test = item.nodeid + "::setup"
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_call(item):
+        _census.test = item.nodeid + "::call"
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_teardown(item):
+        _census.test = item.nodeid + "::teardown"

@@ -18,11 +18,11 @@ import jaxemu as je
 from jaxemu.io.gainsfile import write_gains_file
 
 from jaxemu.cli import identify, launch, margins, montecarlo, reproduce
-from tuning import evaluate, tradeoff, tune
+from tuning import bound, evaluate, tradeoff, tune
 
 MAINS = {"evaluate": evaluate.main, "tune": tune.main, "margins": margins.main,
          "montecarlo": montecarlo.main, "launch": launch.main, "reproduce": reproduce.main,
-         "tradeoff": tradeoff.main, "identify": identify.main}
+         "tradeoff": tradeoff.main, "identify": identify.main, "bound": bound.main}
 
 FILES = {
     "infeasible.csv": "z0,phi0,tf\n-100,0,10\n-3000,0,2\n",
@@ -98,6 +98,17 @@ ROWS = [
     ("tradeoff", "{GD} --weights 2", r"--weights must lie in \[0, 1\]"),
     ("tradeoff", "{G}", r"not tuned with --mode feedback --track position"),
     ("identify", "--synthesize {X}/s.csv --seconds 1", r"--synthesize .*afile is a file"),
+    ("bound", "--z0 -300 --tf 8", r"infeasible landing: 6\|z0\|/tf\^2 = 28.12"),
+    ("bound", "--z0 5", r"need --z0 < 0"),
+    ("bound", "--phi0 nan", r"--phi0 must be finite"),
+    ("bound", "--iters 0", r"--iters must be >= 1"),
+    ("bound", "--json {X}/b.json", r"--json .*afile is a file"),
+    ("bound", "--plot {X}/b.png", r"--plot .*afile is a file"),
+    ("bound", "missing.json", r"cannot read gains file 'missing.json'"),
+    ("bound", "--params missing.json", r"cannot read params file"),
+    ("bound", "{GD}", r"tracks 'position': the bound is for the attitude track"),
+    ("bound", "{G3}", r"3-D gains file: the bound is planar"),
+    ("bound", "{GA}", r"adapts \('disturbance'\): the bound flies the nominal plant"),
 ]
 
 
@@ -111,6 +122,9 @@ def workdir(tmp_path_factory):
     write_gains_file(str(d / "gp.json"), "paper", je.default_gains("paper"), {})
     write_gains_file(str(d / "gd.json"), "feedback", g, {
         "inversion": "coupled", "reference": "spacecraft", "track": "position"})
+    write_gains_file(str(d / "g3.json"), "feedback", je.default_gains_3d("feedback"),
+                     {"reference": "spacecraft"})
+    write_gains_file(str(d / "ga.json"), "feedback", g, {"adapt": "disturbance"})
     return d
 
 
@@ -124,7 +138,8 @@ def _tree(d):
 def test_bad_input_is_refused_clearly_and_writes_nothing(workdir, monkeypatch, capsys,
                                                           command, args, pattern):
     monkeypatch.chdir(workdir)
-    argv = args.format(G="g.json", GP="gp.json", GD="gd.json", X="afile").split()
+    argv = args.format(G="g.json", GP="gp.json", GD="gd.json", G3="g3.json", GA="ga.json",
+                       X="afile").split()
     before = _tree(workdir)
     try:
         code = MAINS[command](argv)

@@ -33,7 +33,7 @@ def test_import_jaxemu_loads_no_command_line():
 
 
 COMMANDS = ["tuning.identify", "jaxemu.margins", "jaxemu.montecarlo", "jaxemu.launch",
-            "tuning.evaluate", "tuning.tune", "jaxemu"]
+            "tuning.evaluate", "tuning.tune", "tuning.bound", "jaxemu"]
 
 # `python -m MODULE --help` for every documented command in one fresh interpreter (runpy's
 # run_module as -m runs it, one after the other): the exit code and what each printed. One

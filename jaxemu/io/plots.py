@@ -305,3 +305,27 @@ def plot_identification(predictions: list, path: str, title: str = "") -> str:
                 a.legend(fontsize=8, markerscale=5)
         ax[-1, j].set_xlabel("time [s]")
     return save_figure(plt, fig, path, title)
+
+
+def plot_bound(res: dict, path: str, title: str = "") -> str:
+    """A stick law against the best stick sequence found on one landing (`tuning.bound`):
+    (a) collective and (b) roll cyclic over the first 2 s, (c) e_z and (d) e_phi over the
+    flight. Writes a PNG to `path`."""
+    plt = pyplot()
+    t, law, b = np.asarray(res["t"]), res["law"], res["bound"]
+    fig, ax = plt.subplots(2, 2, figsize=(12, 7))
+    rows = (("coll", "collective stick [rad]", t[:-1]), ("roll", "roll stick [rad]", t[:-1]),
+            ("e_z", "$e_z = z_h - z_s$ [m]", t), ("e_phi", "$e_\\phi$ [rad]", t))
+    early = t[:-1] <= 2.0
+    for i, (a, (key, label, tt)) in enumerate(zip(ax.ravel(), rows)):
+        k = early if i < 2 else np.ones(len(tt), bool)
+        a.plot(tt[k], np.asarray(law[key])[k], "C0-", lw=1.2,
+               label=f"the law (max|e_z| {law['max_ez']:.3g} m)")
+        a.plot(tt[k], np.asarray(b[key])[k], "C3-", lw=1.2,
+               label=f"best stick sequence found (max|e_z| {b['max_ez']:.3g} m)")
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+    ax[0, 0].legend(fontsize=8)
+    for a in ax.ravel():
+        a.set_xlabel("t [s]")
+    return save_figure(plt, fig, path, title)
