@@ -77,6 +77,8 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="adaptive emulation (jaxemu.emulation.adaptation): disturbance observers, or "
                          "online estimates of z_w, the thrust constant and the actuator gain; "
                          "its bandwidths / forgetting / prior are tuned with the gains")
+    ap.add_argument("--catch-up", type=int, default=d(0), metavar="N", help="collective "
+                    "catch-up over the first N steps (simulate option catch_up; 0: none)")
     ap.add_argument("--track-weight", type=float, default=d(1.0),
                     help="with --track position: 1 = position, 0 = attitude")
     ap.add_argument("--y1", type=float, nargs=2, metavar=("LO", "HI"),
@@ -204,7 +206,8 @@ def _range_fields(a) -> dict:
 
 def _config_from_args(a) -> TuneConfig:
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
-               "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt}
+               "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt,
+               "catch_up": a.catch_up}
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p,
                       peak=a.peak, psi_scale=a.psi_scale)
     margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,

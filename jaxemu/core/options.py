@@ -19,7 +19,8 @@ __all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "LATERAL_NOTE", "lat
            "OPTIONS", "STATIC_OPTIONS", "NUMERIC_OPTIONS", "LateralGains", "DEFAULT_LATERAL",
            "check_inversion", "check_reference", "check_track", "check_dt", "check_positive_int",
            "check_bool", "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
-           "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains"]
+           "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains",
+           "CATCH_UP_MAX", "check_catch_up"]
 
 #: Reference-stick inversions (docs/model.md section 5).
 INVERSIONS = ("linear", "coupled")
@@ -48,8 +49,10 @@ def lateral_note(options: dict, col: str) -> str | None:
 #: (`DEFAULT_LATERAL`, `jaxemu.emulation.adaptation.DEFAULT_ADAPT`); adapt_gains may be a partial dict.
 OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired",
            "track": "attitude", "track_weight": 1.0, "lateral_gains": None, "adapt": "none",
-           "adapt_gains": None}
-STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track", "adapt")
+           "adapt_gains": None, "catch_up": 0}
+STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track", "adapt", "catch_up")
+#: The longest collective catch-up (steps) `catch_up` may ask for.
+CATCH_UP_MAX = 100
 NUMERIC_OPTIONS = ("track_weight", "lateral_gains", "adapt_gains")
 
 
@@ -204,6 +207,14 @@ def check_positive_int(name: str, v, allow_none: bool = False):
     return int(v)
 
 
+def check_catch_up(v) -> int:
+    """`catch_up`: a Python/NumPy int of steps in [0, CATCH_UP_MAX] (0: off; not a bool)."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= CATCH_UP_MAX:
+        raise ValueError(f"catch_up must be an int of steps in [0, {CATCH_UP_MAX}] (0: off), "
+                         f"got {v!r}")
+    return int(v)
+
+
 def check_bool(name: str, v) -> bool:
     if not isinstance(v, (bool, np.bool_)):
         raise TypeError(f"{name} must be True or False, got {v!r}")
@@ -225,6 +236,9 @@ def check_options(options: dict) -> dict:
     as_lateral_gains(full["lateral_gains"])
     _one_of("adapt", full["adapt"], ADAPTS)
     as_adapt_gains(full["adapt_gains"])
+    if check_catch_up(full["catch_up"]) and full["track"] != "attitude":
+        raise ValueError('catch_up is for track="attitude" so far (the position inversion\'s '
+                         'collective is not caught up yet: docs/model.md section 16.3)')
     if full["track"] == "position" and (full["reference"] != "spacecraft"
                                         or full["inversion"] != "coupled"):
         raise ValueError('track="position" inverts the spacecraft\'s simulated motion through '
@@ -252,7 +266,8 @@ class Options:
     """The options of a rollout as one immutable value (docs/model.md sections 5, 6, 9, 11):
     structure static (part of the compiled program), numbers leaves (never recompile).
 
-    dt [s], saturate, inversion, reference, track, adapt: static; track_weight [-],
+    dt [s], saturate, inversion, reference, track, adapt, catch_up [steps]: static;
+    track_weight [-],
     lateral_gains (`LateralGains`), adapt_gains (`AdaptGains`): leaves. Build it with
     `Options.make(**keywords)` (the eager checks; None means a default) or from a gains file's
     JSON with `Options.from_json`; `to_json()` gives back what a gains file records (only
@@ -267,6 +282,7 @@ class Options:
     reference: str = static("desired")
     track: str = static("attitude")
     adapt: str = static("none")
+    catch_up: int = static(0)
 
     @classmethod
     def make(cls, **kw) -> "Options":
@@ -279,7 +295,8 @@ class Options:
                    adapt_gains=as_adapt_gains(full["adapt_gains"]), dt=check_dt(full["dt"]),
                    saturate=check_bool("saturate", full["saturate"]),
                    inversion=full["inversion"], reference=full["reference"],
-                   track=full["track"], adapt=full["adapt"])
+                   track=full["track"], adapt=full["adapt"],
+                   catch_up=check_catch_up(full["catch_up"]))
 
     @classmethod
     def from_json(cls, d: dict) -> "Options":

@@ -13,7 +13,8 @@ from ..control.controller import LoopPoint, as_controller, closed_loop_field
 from ..core.options import check_inversion
 from ..core.params import Params
 
-__all__ = ["theta_reference", "reference_sticks", "field_reference_sticks",
+__all__ = ["theta_reference", "reference_sticks", "field_reference_sticks", "desired_theta",
+           "field_theta",
            "spacecraft_reference_sticks", "position_reference_sticks", "actuator_inverse",
            "jvp_along", "lie_derivatives"]
 
@@ -55,6 +56,14 @@ def reference_sticks(traj, t, model: Params, inversion: str = "linear"):
     derivatives of theta_ref are exact (nested `jax.jvp` in t of polynomial / trig functions).
     `traj` is a `Trajectory` or `HeldTrajectory`; `t` a scalar or an array of times.
     """
+    th, dth, d2th, roll = desired_theta(traj, t, model, inversion)
+    return actuator_inverse(th, dth, d2th, model), roll
+
+
+def desired_theta(traj, t, model: Params, inversion: str = "linear"):
+    """(theta_ref, theta_ref', theta_ref'', delta_rollref) along the desired trajectory: what
+    `reference_sticks` inverts (the collective's pitch and its derivatives, for the catch-up
+    of `jaxemu.emulation.catchup`)."""
     check_inversion(inversion)
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     one = jnp.ones_like(t)
@@ -63,7 +72,7 @@ def reference_sticks(traj, t, model: Params, inversion: str = "linear"):
     th, dth = jax.jvp(theta, (t,), (one,))
     _, d2th = jax.jvp(dtheta, (t,), (one,))
     rd = traj.roll(t)
-    return actuator_inverse(th, dth, d2th, model), _roll(rd.dphi, rd.d2phi, model)
+    return th, dth, d2th, _roll(rd.dphi, rd.d2phi, model)
 
 
 def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linear"):
@@ -79,6 +88,14 @@ def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linea
     spacecraft's own deviation from it (transients of Eq. 6, thrust limits, a landing
     algorithm under test).
     """
+    th, dth, d2th, roll = field_theta(x_s, t, field, model, inversion)
+    return actuator_inverse(th, dth, d2th, model), roll
+
+
+def field_theta(x_s, t, field, model: Params, inversion: str = "linear"):
+    """(theta_ref, theta_ref', theta_ref'', delta_rollref) along the spacecraft's simulated
+    motion: what `field_reference_sticks` inverts (for the catch-up of
+    `jaxemu.emulation.catchup`)."""
     check_inversion(inversion)
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
@@ -88,7 +105,7 @@ def field_reference_sticks(x_s, t, field, model: Params, inversion: str = "linea
     theta = lambda z, s: _theta(dh(z, s), d2h(z, s), sc(z).phi, model, inversion)
     th, dth, d2th = lie_derivatives(theta, x_s, t, field)
     fx = sc(field(x_s, t))
-    return actuator_inverse(th, dth, d2th, model), _roll(fx.phi, fx.p, model)
+    return th, dth, d2th, _roll(fx.phi, fx.p, model)
 
 
 def jvp_along(g, field, z, s):

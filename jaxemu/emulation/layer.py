@@ -23,6 +23,12 @@ adds out_scale * mlp(features / in_scale) to the reference sticks after the inve
 before the adaptation's correction and the law's D/D1 terms; its features
 (`planar_features`) are the spacecraft side's only, with the reference sticks of the nominal
 `model` (before adaptation). None (the default) leaves the step as it was.
+
+catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
+over steps 0 .. N-1, the stick sequence that brings the collective actuator from its known
+start (theta_hover, at rest) onto the state the inversion assumes (track="attitude"); it is
+added last, after the learned and the adaptation's corrections. 0 (the default) leaves the
+step as it was.
 """
 from __future__ import annotations
 
@@ -36,8 +42,10 @@ from ..core.params import Params, validate_params
 from ..plants.helicopter import HelicopterState
 from ..plants.spacecraft import SpacecraftState, spacecraft_acceleration_z
 from .adaptation import adapt_init, adapt_record, adapt_step
+from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
-from .inversion import field_reference_sticks, position_reference_sticks, reference_sticks
+from .inversion import (actuator_inverse, desired_theta, field_reference_sticks, field_theta,
+                        position_reference_sticks, reference_sticks)
 from .laws import LawInput, check_law, clip_sticks, law_closes_loop, law_scalings
 
 __all__ = ["EmulationLayer", "LayerInput", "LayerState"]
@@ -48,6 +56,7 @@ class LayerState(NamedTuple):
     law: Any                    # the stick law's state
     lateral: Any = ()           # the lateral PID (track="position")
     adapt: Any = ()             # observers / estimator (adapt != "none")
+    catch: Any = ()             # the collective catch-up (catch_up > 0)
 
 
 class LayerInput(NamedTuple):
@@ -67,7 +76,8 @@ class EmulationLayer:
     the `desired` trajectory it inverts when `reference="desired"` (a `Trajectory` /
     `HeldTrajectory`; None for "spacecraft"; with `learned`, the scenario's desired trajectory
     if it has one: a feature), the `inversion`, stick `saturate`, the step `dt` [s], and the
-    `learned` feed-forward (a `LearnedFeedforward`, None: none)."""
+    `learned` feed-forward (a `LearnedFeedforward`, None: none), and the collective
+    `catch_up` [steps] (0: none)."""
 
     law: Any
     model: Params
@@ -82,6 +92,7 @@ class EmulationLayer:
     adapt: str = static("none")
     saturate: bool = static(True)
     dt: float = static(0.01)
+    catch_up: int = static(0)
 
     def check(self) -> "EmulationLayer":
         """Eager validation (ValueError/TypeError naming the field)."""
@@ -89,7 +100,7 @@ class EmulationLayer:
         check_bool("saturate", self.saturate), check_dt(self.dt), check_track(self.track)
         check_track_weight(self.track_weight), as_lateral_gains(self.lateral)
         check_options({"inversion": self.inversion, "reference": self.reference,
-                       "track": self.track})
+                       "track": self.track, "catch_up": self.catch_up})
         check_law(self.law)
         if self.track == "position" and not law_closes_loop(self.law):
             raise ValueError('track="position" closes its loop on the helicopter: it needs '
@@ -105,7 +116,16 @@ class EmulationLayer:
     def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> LayerState:
         ad = adapt_init(x_h0, self.model, self.adapt_gains) if self.adapt != "none" else ()
         lateral = pid_init(x_s0.h) if self.track == "position" else ()
-        return LayerState(emulator_init(x_s0.h), self.law.init(params, self.model), lateral, ad)
+        catch = catch_up_init(self.catch_up, x_s0.h.dtype) if self.catch_up else ()
+        return LayerState(emulator_init(x_s0.h), self.law.init(params, self.model), lateral, ad,
+                          catch)
+
+    def reference_theta(self, inp: LayerInput, model: Params):
+        """(theta_ref, theta_ref', theta_ref'', delta_rollref) of `reference_sticks`."""
+        if self.reference == "spacecraft":
+            point = inp.x_s if inp.point is None else inp.point
+            return field_theta(point, inp.t, inp.field, model, self.inversion)
+        return desired_theta(self.desired, inp.t, model, self.inversion)
 
     def reference_sticks(self, inp: LayerInput, model: Params | None = None):
         """(delta_collref, delta_rollref) at t_k (section 5, or beyond the paper along the
@@ -150,12 +170,19 @@ class EmulationLayer:
             lat, lateral = pid_step(state.lateral, inp.x_s.y - inp.x_h.y, g.k_y, g.kd_y, g.ki_y,
                                 self.dt)
             target = phi_t + self.track_weight * lat / model.g_h
+        elif self.catch_up:
+            th, dth, d2th, roll_ref = self.reference_theta(inp, model)
+            coll_ref = actuator_inverse(th, dth, d2th, model)
         else:
             coll_ref, roll_ref = self.reference_sticks(inp, model)
         if self.learned is not None:
             coll_ref, roll_ref = self.learned_sticks(state, inp, coll_ref, roll_ref, model)
         if self.adapt != "none":
             coll_ref, roll_ref = coll_ref + corr[0], roll_ref + corr[1]
+        catch = state.catch
+        if self.catch_up:
+            c, catch = catch_up_step(catch, th, dth, model, self.dt, self.catch_up)
+            coll_ref = coll_ref + c
         s_coll, s_roll = law_scalings(self.law, model)
         obs = LawInput(inp.t, self.dt, inp.x_s, inp.x_h, inp.f1, inp.f2, coll_ref, roll_ref,
                        s_coll * (inp.f1 + inp.f2), s_roll * state.emulator.i2, d2z, target)
@@ -165,4 +192,4 @@ class EmulationLayer:
         if self.adapt != "none":
             ad = adapt_record(ad, inp.x_h.h, inp.x_h.phi, out.coll, out.roll)
             out = out._replace(estimate_bound=ad.at_bound)
-        return LayerState(emu, law_state, lateral, ad), out
+        return LayerState(emu, law_state, lateral, ad, catch), out

@@ -60,6 +60,7 @@ def landing_loop(traj, law, params: Params, options: Options = Options(), *,
                            track_weight=o.track_weight, lateral=o.lateral_gains,
                            adapt_gains=o.adapt_gains, learned=learned, inversion=o.inversion,
                            reference=o.reference, track=o.track, adapt=o.adapt,
+                           catch_up=o.catch_up,
                            saturate=o.saturate, dt=dt)
     ctrl = parts.controller if controller is None else controller
     return ClosedLoop(ctrl, layer, parts.x_s0, parts.n_own, desired=parts.desired,
@@ -144,7 +145,7 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
              track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
              lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
              adapt_gains=OPTIONS["adapt_gains"], disturbance=None, key=None,
-             observer=None, learned=None):
+             observer=None, learned=None, catch_up: int = OPTIONS["catch_up"]):
     """Fly the closed loop along `traj` (docs/model.md sections 2-7) and return the `Rollout`.
 
     Args:
@@ -184,6 +185,10 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         options["learned"]); None: none. An untrained one (last layer exactly zero, a
         concrete network) is dropped before compiling (`learned.elide_untrained`).
         Planar only: a 3-D scenario with one is refused.
+      catch_up: steps N of the collective catch-up (beyond the model contract, docs/model.md
+        section 16.3, `jaxemu.emulation.catchup`): the first N collective references add the
+        least-norm sticks that bring the actuator from its known start (theta_hover, at rest)
+        onto the state the inversion assumes; 0 (default): none. track="attitude", planar.
     Returns the observer's result; `status` and `first_failure` report a failed rollout.
     A 3-D scenario (`Trajectory3D`, docs/model.md section 14) takes `Gains3D` and returns a
     `Rollout3D` (`jaxemu.engine.simulation3d`).
@@ -196,11 +201,11 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
             controller=controller, model=model, n_steps=n_steps, checkpoint=checkpoint,
             reference=reference, track=track, track_weight=track_weight,
             lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains,
-            disturbance=disturbance, key=key, observer=observer)
+            disturbance=disturbance, key=key, observer=observer, catch_up=catch_up)
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
                                reference=reference, track=track, track_weight=track_weight,
                                lateral_gains=lateral_gains, adapt=adapt,
-                               adapt_gains=adapt_gains)
+                               adapt_gains=adapt_gains, catch_up=catch_up)
     law = make_law(mode, gains)
     if options.track == "position" and not law_closes_loop(law):
         raise ValueError('track="position" closes its loop on the helicopter: it needs mode='

@@ -32,7 +32,7 @@ from .simulation import check_run_inputs, run_batched, run_steps, simulate_optio
 
 __all__ = ["simulate_3d", "landing_loop_3d", "check_3d"]
 
-_PLANAR_ONLY = {"adapt": "none"}
+_PLANAR_ONLY = {"adapt": "none", "catch_up": 0}
 
 
 def landing_loop_3d(traj, law, params: Params, options: Options = Options(), *,
@@ -104,13 +104,13 @@ def _check_law_outputs(law, state, loop):
 
 def simulate_3d(traj, gains, params: Params, *, dt, mode, saturate, inversion, controller,
                 model, n_steps, checkpoint, reference, track, track_weight, lateral_gains,
-                adapt, adapt_gains, disturbance, key, observer):
+                adapt, adapt_gains, disturbance, key, observer, catch_up=0):
     """`jaxemu.simulate` on a 3-D scenario (its keywords; see its docstring): returns a
     `Rollout3D` (or `TrackingErrors3D` with `observer=SaveMetrics()`)."""
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
                                reference=reference, track=track, track_weight=track_weight,
                                lateral_gains=lateral_gains, adapt=adapt,
-                               adapt_gains=adapt_gains)
+                               adapt_gains=adapt_gains, catch_up=catch_up)
     law = make_law_3d(mode, gains)
     controller, model, disturbance, key = check_run_inputs(params, controller, n_steps,
                                                            checkpoint, model, disturbance, key)

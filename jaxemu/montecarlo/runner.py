@@ -124,7 +124,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 reference: str = OPTIONS["reference"], track: str = OPTIONS["track"],
                 track_weight=OPTIONS["track_weight"],
                 lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
-                adapt_gains=OPTIONS["adapt_gains"], learned=None) -> MonteCarloResult:
+                adapt_gains=OPTIONS["adapt_gains"], learned=None,
+                catch_up: int = OPTIONS["catch_up"]) -> MonteCarloResult:
     """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
     summary.
 
@@ -151,12 +152,13 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
             first=first, controller=controller, warmup=warmup, divert=divert, spread=spread,
             drift=drift, learned=learned, dt=dt, saturate=saturate, inversion=inversion,
             reference=reference, track=track, track_weight=track_weight,
-            lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains)
+            lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains,
+            catch_up=catch_up)
     chunk = check_run(n, first, chunk)
     law = make_law(mode, gains)
     options = Options.make(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
                            track=track, track_weight=track_weight, lateral_gains=lateral_gains,
-                           adapt=adapt, adapt_gains=adapt_gains)
+                           adapt=adapt, adapt_gains=adapt_gains, catch_up=catch_up)
     if divert is not None and reference != "spacecraft":
         raise ValueError('divert landings need reference="spacecraft"')
     controller = as_controller(controller)
