@@ -192,7 +192,8 @@ def main(argv=None) -> int:
     except (GainsFileError, ValueError, KeyError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    res = stick_bound(traj, gains, params, mode=mode, options=opts, iters=a.iters)
+    dt = float(opts.pop("dt", 0.01))             # the file's step, if it has one
+    res = stick_bound(traj, gains, params, mode=mode, options=opts, iters=a.iters, dt=dt)
     law, b = res["law"], res["bound"]
     print(f"landing z0 {a.z0:g} m, phi0 {a.phi0:g} rad, tf {a.tf:g} s; law: {label} ({mode})")
     print(f"{'':22} {'max|e_z| m':>11} {'max|e_phi| rad':>15}")
@@ -204,7 +205,7 @@ def main(argv=None) -> int:
                             for k, v in d.items()}
         write_json_atomic(a.json_out, {"landing": {"z0": a.z0, "phi0": a.phi0, "tf": a.tf},
                                        "law": label, "mode": mode, "options": opts,
-                                       "dt": 0.01, "t": res["t"].tolist(),
+                                       "dt": dt, "t": res["t"].tolist(),
                                        "law_flight": tolist(law), "bound": tolist(b)})
         print("wrote", a.json_out)
     if a.plot:

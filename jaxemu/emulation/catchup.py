@@ -17,7 +17,10 @@ of the linear second-order actuator: exact for it), the mismatch obeys m_{k+1} =
 and c solves [M^(N-1) g, ..., M g, g] c = -M^N m_0 with the least norm. Everything it uses is the
 emulator's: the model's constants, the known initial state of section 6 and the inversion's own
 theta_req at t = 0; nothing is measured on the helicopter, so the feedback loops and their
-margins (section 13) are unchanged. With N = 5 (50 ms) the default margin-constrained feedback
+margins (section 13) are unchanged. The start it assumes is the model's theta_hover: where the
+plant differs (Monte-Carlo spreads, an identified model), the catch-up aims at the nominal start.
+The corrections are recomputed at every step and kept from step 0 (`jnp.where`: a scan has no
+cheaper branch under vmap); at N = 5 that is a few 2 x 2 products a step. With N = 5 (50 ms) the default margin-constrained feedback
 gains' held-out max|e_z| falls from 0.034 m to about 0.006 m (docs/bound.md).
 """
 from __future__ import annotations
