@@ -20,8 +20,9 @@ theta_req at t = 0; nothing is measured on the helicopter, so the feedback loops
 margins (section 13) are unchanged. The start it assumes is the model's theta_hover: where the
 plant differs (Monte-Carlo spreads, an identified model), the catch-up aims at the nominal start.
 The corrections are recomputed at every step and kept from step 0 (`jnp.where`: a scan has no
-cheaper branch under vmap); at N = 5 that is a few 2 x 2 products a step. With N = 5 (50 ms) the default margin-constrained feedback
-gains' held-out max|e_z| falls from 0.034 m to about 0.006 m (docs/bound.md).
+cheaper branch under vmap); at N = 5 that is a few 2 x 2 products a step. With N = 5 (50 ms)
+the default margin-constrained feedback gains' held-out max|e_z| falls from 0.034 m to about
+0.006 m (docs/bound.md).
 """
 from __future__ import annotations
 
@@ -63,14 +64,11 @@ def catch_up_sticks(m0, model: Params, dt: float, n: int):
     """The least-norm (n,) stick corrections [rad] that take the actuator mismatch m0 =
     (theta error [rad], rate error [rad/s]) to zero after n steps (module docstring)."""
     M, g = actuator_step_map(model, dt)
-    cols, p = [], g
-    for _ in range(n):                   # columns M^j g, j = 0 .. n-1, then reversed
+    cols, p, Mn = [], g, jnp.eye(2, dtype=M.dtype)
+    for _ in range(n):                   # columns M^j g, j = 0 .. n-1 (then reversed), and M^n
         cols.append(p)
-        p = M @ p
+        p, Mn = M @ p, M @ Mn
     G = jnp.stack(cols[::-1], axis=1)                     # (2, n): [M^(n-1) g, ..., g]
-    Mn = jnp.eye(2, dtype=M.dtype)
-    for _ in range(n):
-        Mn = M @ Mn
     rhs = -Mn @ m0
     if n == 1:                           # one step cannot zero both: the least-squares one
         return (G.T @ rhs) / jnp.sum(G * G)

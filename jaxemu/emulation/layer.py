@@ -44,8 +44,7 @@ from ..plants.spacecraft import SpacecraftState, spacecraft_acceleration_z
 from .adaptation import adapt_init, adapt_record, adapt_step
 from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
-from .inversion import (actuator_inverse, desired_theta, field_reference_sticks, field_theta,
-                        position_reference_sticks, reference_sticks)
+from .inversion import actuator_inverse, desired_theta, field_theta, position_reference_sticks
 from .laws import LawInput, check_law, clip_sticks, law_closes_loop, law_scalings
 
 __all__ = ["EmulationLayer", "LayerInput", "LayerState"]
@@ -131,10 +130,8 @@ class EmulationLayer:
         """(delta_collref, delta_rollref) at t_k (section 5, or beyond the paper along the
         spacecraft's simulated motion), inverting `model` (default: the law's own)."""
         model = self.model if model is None else model
-        if self.reference == "spacecraft":
-            point = inp.x_s if inp.point is None else inp.point
-            return field_reference_sticks(point, inp.t, inp.field, model, self.inversion)
-        return reference_sticks(self.desired, inp.t, model, self.inversion)
+        th, dth, d2th, roll_ref = self.reference_theta(inp, model)
+        return actuator_inverse(th, dth, d2th, model), roll_ref
 
     def learned_sticks(self, state: LayerState, inp: LayerInput, coll_ref, roll_ref,
                        model: Params):
@@ -170,11 +167,9 @@ class EmulationLayer:
             lat, lateral = pid_step(state.lateral, inp.x_s.y - inp.x_h.y, g.k_y, g.kd_y, g.ki_y,
                                 self.dt)
             target = phi_t + self.track_weight * lat / model.g_h
-        elif self.catch_up:
+        else:
             th, dth, d2th, roll_ref = self.reference_theta(inp, model)
             coll_ref = actuator_inverse(th, dth, d2th, model)
-        else:
-            coll_ref, roll_ref = self.reference_sticks(inp, model)
         if self.learned is not None:
             coll_ref, roll_ref = self.learned_sticks(state, inp, coll_ref, roll_ref, model)
         if self.adapt != "none":
