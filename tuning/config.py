@@ -151,8 +151,7 @@ class TuneConfig:
                    "--spread identified (its covariance holds planar constants only)":
                        self.robust is not None and self.spread == "identified",
                    "--learned": self.learned is not None,
-                   "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none",
-                   "--catch-up": bool({**je.OPTIONS, **self.options}["catch_up"])}
+                   "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none"}
         for what, given in lacking.items():
             if given:
                 raise ValueError(f"{what} is not available with --dims 3 yet (docs/3d.md)")

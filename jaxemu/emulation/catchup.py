@@ -19,10 +19,20 @@ emulator's: the model's constants, the known initial state of section 6 and the 
 theta_req at t = 0; nothing is measured on the helicopter, so the feedback loops and their
 margins (section 13) are unchanged. The start it assumes is the model's theta_hover: where the
 plant differs (Monte-Carlo spreads, an identified model), the catch-up aims at the nominal start.
+
+Within the stick limits (with saturation on, the default): a short horizon asks for large
+sticks, and on tilted starts (the tilt asks for more thrust: a larger theta_req(0)) the N-step
+sticks leave the collective's limits, the clipped sequence misses, and the error grows instead
+(3-D, roll 0.6 and pitch -0.59 rad: 0.021 m with 5 clipped steps, 0.015 m with 6 inside the
+limits). So the horizon is the shortest of N, N + 1, ..., 2N whose sticks, added to the
+collective reference of step 0, stay inside the emulator's model's [coll_min, coll_max] (2N's
+when none does): the reference of the later steps is taken as step 0's (it moves little in
+2N steps), the law's feedback terms as zero (no error yet at the start).
+
 The corrections are recomputed at every step and kept from step 0 (`jnp.where`: a scan has no
-cheaper branch under vmap); at N = 5 that is a few 2 x 2 products a step. With N = 5 (50 ms)
-the default margin-constrained feedback gains' held-out max|e_z| falls from 0.034 m to about
-0.006 m (docs/bound.md).
+cheaper branch under vmap); at N = 5 that is a few 2 x 2 products a horizon a step. With N = 5
+(50 ms) the default margin-constrained feedback gains' held-out max|e_z| falls from 0.034 m to
+about 0.006 m (docs/bound.md).
 """
 from __future__ import annotations
 
@@ -33,16 +43,17 @@ import jax.numpy as jnp
 from ..core.params import Params
 
 __all__ = ["CatchUpState", "catch_up_init", "actuator_step_map", "catch_up_sticks",
-           "catch_up_step"]
+           "catch_up_within", "catch_up_step"]
 
 
 class CatchUpState(NamedTuple):
-    sticks: Any      # (N,) the corrections [rad] decided at step 0
+    sticks: Any      # (2N,) or (N,) the corrections [rad] decided at step 0
     k: Any           # the step index (int32)
 
 
-def catch_up_init(n: int, dtype) -> CatchUpState:
-    return CatchUpState(jnp.zeros((n,), dtype), jnp.zeros((), jnp.int32))
+def catch_up_init(n: int, dtype, within: bool = True) -> CatchUpState:
+    """The state of an n-step catch-up (2n corrections with `within`: `catch_up_step`)."""
+    return CatchUpState(jnp.zeros((2 * n if within else n,), dtype), jnp.zeros((), jnp.int32))
 
 
 def actuator_step_map(model: Params, dt: float):
@@ -60,16 +71,20 @@ def actuator_step_map(model: Params, dt: float):
     return M, g
 
 
-def catch_up_sticks(m0, model: Params, dt: float, n: int):
-    """The least-norm (n,) stick corrections [rad] that take the actuator mismatch m0 =
-    (theta error [rad], rate error [rad/s]) to zero after n steps (module docstring)."""
+def _powers(model: Params, dt: float, n: int):
+    """[g, M g, ..., M^(n-1) g] and [I, M, ..., M^n] of `actuator_step_map`."""
     M, g = actuator_step_map(model, dt)
-    cols, p, Mn = [], g, jnp.eye(2, dtype=M.dtype)
-    for _ in range(n):                   # columns M^j g, j = 0 .. n-1 (then reversed), and M^n
-        cols.append(p)
-        p, Mn = M @ p, M @ Mn
-    G = jnp.stack(cols[::-1], axis=1)                     # (2, n): [M^(n-1) g, ..., g]
-    rhs = -Mn @ m0
+    cols, Mn = [g], [jnp.eye(2, dtype=M.dtype)]
+    for _ in range(n):
+        cols.append(M @ cols[-1])
+        Mn.append(M @ Mn[-1])
+    return cols[:n], Mn
+
+
+def _least_norm(cols, Mn, m0, n: int):
+    """The least-norm (n,) sticks of horizon n (module docstring)."""
+    G = jnp.stack(cols[:n][::-1], axis=1)                 # (2, n): [M^(n-1) g, ..., g]
+    rhs = -Mn[n] @ m0
     if n == 1:                           # one step cannot zero both: the least-squares one
         return (G.T @ rhs) / jnp.sum(G * G)
     # the 2 x 2 normal matrix solved in closed form: no LAPACK call in compiled code
@@ -80,12 +95,42 @@ def catch_up_sticks(m0, model: Params, dt: float, n: int):
     return G.T @ y
 
 
-def catch_up_step(state: CatchUpState, theta_req, dtheta_req, model: Params, dt: float,
-                  n: int):
+def catch_up_sticks(m0, model: Params, dt: float, n: int):
+    """The least-norm (n,) stick corrections [rad] that take the actuator mismatch m0 =
+    (theta error [rad], rate error [rad/s]) to zero after n steps (module docstring)."""
+    cols, Mn = _powers(model, dt, n)
+    return _least_norm(cols, Mn, m0, n)
+
+
+def catch_up_within(m0, base, model: Params, dt: float, n: int):
+    """(2n,) corrections [rad]: those of the shortest horizon in n .. 2n whose sticks base +
+    c_k stay in the model's [coll_min, coll_max], zero-padded (2n's when none does; module
+    docstring). `base`: the collective reference [rad] they are added to."""
+    cols, Mn = _powers(model, dt, 2 * n)
+    best = None
+    for m in range(2 * n, n - 1, -1):    # longest first: a shorter feasible one replaces it
+        c = jnp.concatenate([_least_norm(cols, Mn, m0, m), jnp.zeros((2 * n - m,), m0.dtype)])
+        if best is None:
+            best = c
+            continue
+        s = base + c[:m]
+        fits = jnp.all((s >= model.coll_min) & (s <= model.coll_max))
+        best = jnp.where(fits, c, best)
+    return best
+
+
+def catch_up_step(state: CatchUpState, theta_req, dtheta_req, base, model: Params, dt: float,
+                  n: int, within: bool = True):
     """(the correction of this step [rad], the next state): at step 0 the corrections are
-    decided from the mismatch with the actuator's known start (theta_hover, at rest)."""
+    decided from the mismatch with the actuator's known start (theta_hover, at rest); with
+    `within` (saturation on) over the shortest horizon n .. 2n that keeps base + c in the
+    collective's limits (`catch_up_within`), else over n steps. The state holds 2n (or n)
+    corrections."""
     m0 = jnp.stack([model.theta_hover - theta_req, -dtheta_req])
     first = state.k == 0
-    sticks = jnp.where(first, catch_up_sticks(m0, model, dt, n), state.sticks)
-    corr = jnp.where(state.k < n, sticks[jnp.minimum(state.k, n - 1)], 0.0)
+    fresh = catch_up_within(m0, base, model, dt, n) if within else catch_up_sticks(m0, model,
+                                                                                    dt, n)
+    sticks = jnp.where(first, fresh, state.sticks)
+    size = sticks.shape[0]
+    corr = jnp.where(state.k < size, sticks[jnp.minimum(state.k, size - 1)], 0.0)
     return corr, CatchUpState(sticks, state.k + 1)

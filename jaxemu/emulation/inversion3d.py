@@ -39,7 +39,8 @@ from ..core.params import Params
 from .inversion import POSITION_ROLL_LIMIT, actuator_inverse, jvp_along, lie_derivatives
 
 __all__ = ["thrust_reference_3d", "reference_sticks_3d", "field_reference_sticks_3d",
-           "position_reference_sticks_3d", "POSITION_TILT_LIMIT"]
+           "desired_theta_3d", "field_theta_3d", "position_reference_sticks_3d",
+           "POSITION_TILT_LIMIT"]
 
 #: Largest roll and pitch [rad] 3-D position tracking asks the helicopter for (the planar
 #: `POSITION_ROLL_LIMIT`, 1 rad).
@@ -66,6 +67,14 @@ def reference_sticks_3d(traj, t, model: Params, inversion: str = "linear"):
     """(delta_collref, delta_rollref, delta_pitchref, delta_yawref) along the desired
     trajectory `traj` (a `Trajectory3D` / `HeldTrajectory3D`) at `t`; theta_ref's time
     derivatives exact (nested `jax.jvp` in t)."""
+    th, dth, d2th, rest = desired_theta_3d(traj, t, model, inversion)
+    return (actuator_inverse(th, dth, d2th, model), *rest)
+
+
+def desired_theta_3d(traj, t, model: Params, inversion: str = "linear"):
+    """(theta_ref, theta_ref', theta_ref'', (delta_rollref, delta_pitchref, delta_yawref)):
+    what `reference_sticks_3d` inverts (the collective's pitch and its derivatives, for the
+    catch-up of `jaxemu.emulation.catchup`)."""
     check_inversion(inversion)
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     one = jnp.ones_like(t)
@@ -78,16 +87,23 @@ def reference_sticks_3d(traj, t, model: Params, inversion: str = "linear"):
     (th, gamma), (dth, _) = jax.jvp(theta, (t,), (one,))
     _, (d2th, _) = jax.jvp(lambda s: jax.jvp(theta, (s,), (one,))[1], (t,), (one,))
     rd, pd = traj.roll(t), traj.pitch(t)
-    return (actuator_inverse(th, dth, d2th, model),
-            (rd.d2phi + model.k13 * rd.dphi) / model.k12,
-            (pd.d2theta + model.k15 * pd.dtheta) / model.k14,
-            _yaw_feedforward(gamma, model))
+    return th, dth, d2th, ((rd.d2phi + model.k13 * rd.dphi) / model.k12,
+                           (pd.d2theta + model.k15 * pd.dtheta) / model.k14,
+                           _yaw_feedforward(gamma, model))
 
 
 def field_reference_sticks_3d(x_s, t, field, model: Params, inversion: str = "linear"):
     """The four reference sticks along the spacecraft's simulated motion: `x_s` a
     `SpacecraftState3D` or a `LoopPoint(x, controller state)`, `field` its closed-loop vector
     field (`closed_loop_field(..., rhs=clipped_rhs_3d)`)."""
+    th, dth, d2th, rest = field_theta_3d(x_s, t, field, model, inversion)
+    return (actuator_inverse(th, dth, d2th, model), *rest)
+
+
+def field_theta_3d(x_s, t, field, model: Params, inversion: str = "linear"):
+    """(theta_ref, theta_ref', theta_ref'', (delta_rollref, delta_pitchref, delta_yawref))
+    along the spacecraft's simulated motion: what `field_reference_sticks_3d` inverts (for the
+    catch-up of `jaxemu.emulation.catchup`)."""
     check_inversion(inversion)
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
@@ -102,10 +118,9 @@ def field_reference_sticks_3d(x_s, t, field, model: Params, inversion: str = "li
 
     (th, gamma), (dth, _), (d2th, _) = lie_derivatives(theta, x_s, t, field)
     x, fx = sc(x_s), sc(field(x_s, t))
-    return (actuator_inverse(th, dth, d2th, model),
-            (fx.p + model.k13 * x.p) / model.k12,
-            (fx.q + model.k15 * x.q) / model.k14,
-            (fx.r + model.k17 * x.r) / model.k16 + _yaw_feedforward(gamma, model))
+    return th, dth, d2th, ((fx.p + model.k13 * x.p) / model.k12,
+                           (fx.q + model.k15 * x.q) / model.k14,
+                           (fx.r + model.k17 * x.r) / model.k16 + _yaw_feedforward(gamma, model))
 
 
 def _body_rates(ang, dang):

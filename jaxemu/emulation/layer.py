@@ -115,7 +115,7 @@ class EmulationLayer:
     def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> LayerState:
         ad = adapt_init(x_h0, self.model, self.adapt_gains) if self.adapt != "none" else ()
         lateral = pid_init(x_s0.h) if self.track == "position" else ()
-        catch = catch_up_init(self.catch_up, x_s0.h.dtype) if self.catch_up else ()
+        catch = catch_up_init(self.catch_up, x_s0.h.dtype, self.saturate) if self.catch_up else ()
         return LayerState(emulator_init(x_s0.h), self.law.init(params, self.model), lateral, ad,
                           catch)
 
@@ -176,7 +176,8 @@ class EmulationLayer:
             coll_ref, roll_ref = coll_ref + corr[0], roll_ref + corr[1]
         catch = state.catch
         if self.catch_up:
-            c, catch = catch_up_step(catch, th, dth, model, self.dt, self.catch_up)
+            c, catch = catch_up_step(catch, th, dth, coll_ref, model, self.dt, self.catch_up,
+                                     self.saturate)
             coll_ref = coll_ref + c
         s_coll, s_roll = law_scalings(self.law, model)
         obs = LawInput(inp.t, self.dt, inp.x_s, inp.x_h, inp.f1, inp.f2, coll_ref, roll_ref,

@@ -22,6 +22,13 @@ a_y, a_r = -sin psi_s a_x + cos psi_s a_y, and
 
 (positive roll tilts the thrust toward +y, positive pitch toward -x; w the track weight, as
 in the plane: w = 0 is attitude tracking through the same path).
+
+catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
+over steps 0 .. N-1, the stick sequence that brings the collective actuator from its known
+start (theta_hover, at rest; section 14's helicopter starts as the planar one does) onto the
+state the collective inversion assumes (track="attitude"), as in the plane; the yaw
+feed-forward still cancels the torque of the reference's thrust. 0 (the default) leaves the
+step as it was.
 """
 from __future__ import annotations
 
@@ -31,13 +38,14 @@ import jax.numpy as jnp
 
 from ..core.components import component, static
 from ..core.options import (DEFAULT_LATERAL, LateralGains, as_lateral_gains, check_bool,
-                            check_dt, check_inversion, check_reference, check_track,
-                            check_track_weight)
+                            check_dt, check_inversion, check_options, check_reference,
+                            check_track, check_track_weight)
 from ..core.params import Params, validate_params
 from ..plants.spacecraft3d import spacecraft3d_acceleration_z
+from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
-from .inversion3d import (field_reference_sticks_3d, position_reference_sticks_3d,
-                          reference_sticks_3d)
+from .inversion import actuator_inverse
+from .inversion3d import desired_theta_3d, field_theta_3d, position_reference_sticks_3d
 from .laws import check_law, law_closes_loop
 from .laws3d import LawInput3D, clip_sticks_3d, emulator_scalings_3d
 
@@ -50,6 +58,7 @@ class LayerState3D(NamedTuple):
     yaw: EmulatorState      # int, int int N [N m s, N m s^2]
     law: Any                # the stick law's state
     lateral: Any = ()       # the lateral PIDs on e_x, e_y (track="position")
+    catch: Any = ()         # the collective catch-up (catch_up > 0)
 
 
 class LayerInput3D(NamedTuple):
@@ -67,7 +76,8 @@ class EmulationLayer3D:
     """The 3-D stick `law` (`laws3d.make_law_3d`), the emulator's `model` (a `Params`), the
     `desired` trajectory it inverts with `reference="desired"` (a `HeldTrajectory3D`; None
     for "spacecraft"), the position-tracking weight and `lateral` gains (track="position"),
-    the `inversion`, `reference`, `track`, stick `saturate` and the step `dt` [s]."""
+    the `inversion`, `reference`, `track`, stick `saturate`, the step `dt` [s] and the
+    collective `catch_up` [steps] (0: none)."""
 
     law: Any
     model: Params
@@ -79,9 +89,12 @@ class EmulationLayer3D:
     track: str = static("attitude")
     saturate: bool = static(True)
     dt: float = static(0.01)
+    catch_up: int = static(0)
 
     def check(self) -> "EmulationLayer3D":
         check_inversion(self.inversion), check_reference(self.reference)
+        check_options({"inversion": self.inversion, "reference": self.reference,
+                       "track": self.track, "catch_up": self.catch_up})
         check_bool("saturate", self.saturate), check_dt(self.dt), check_law(self.law)
         check_track(self.track), check_track_weight(self.track_weight)
         as_lateral_gains(self.lateral)
@@ -98,15 +111,21 @@ class EmulationLayer3D:
     def init(self, x_s0, x_h0, params: Params) -> LayerState3D:
         z = emulator_init(x_s0.z)
         lateral = (pid_init(x_s0.z), pid_init(x_s0.z)) if self.track == "position" else ()
-        return LayerState3D(z, z, z, self.law.init(params, self.model), lateral)
+        catch = catch_up_init(self.catch_up, x_s0.z.dtype, self.saturate) if self.catch_up else ()
+        return LayerState3D(z, z, z, self.law.init(params, self.model), lateral, catch)
+
+    def reference_theta(self, inp: LayerInput3D):
+        """(theta_ref, theta_ref', theta_ref'', (roll, pitch, yaw reference sticks)) at t_k
+        (`inversion3d`), inverting the law's `model`."""
+        if self.reference == "spacecraft":
+            point = inp.x_s if inp.point is None else inp.point
+            return field_theta_3d(point, inp.t, inp.field, self.model, self.inversion)
+        return desired_theta_3d(self.desired, inp.t, self.model, self.inversion)
 
     def reference_sticks(self, inp: LayerInput3D):
         """The four reference sticks at t_k (`inversion3d`), inverting the law's `model`."""
-        if self.reference == "spacecraft":
-            point = inp.x_s if inp.point is None else inp.point
-            return field_reference_sticks_3d(point, inp.t, inp.field, self.model,
-                                             self.inversion)
-        return reference_sticks_3d(self.desired, inp.t, self.model, self.inversion)
+        th, dth, d2th, rest = self.reference_theta(inp)
+        return (actuator_inverse(th, dth, d2th, self.model), *rest)
 
     def position_targets(self, state: LayerState3D, inp: LayerInput3D):
         """track="position": the four reference sticks, the lateral PIDs' new state and the
@@ -125,11 +144,17 @@ class EmulationLayer3D:
     def step(self, state: LayerState3D, inp: LayerInput3D, params: Params):
         f1, f2, f3, f4, n = inp.thrust
         d2z = spacecraft3d_acceleration_z(inp.x_s, inp.thrust, params)
-        lateral, targets = state.lateral, (None, None)
+        lateral, targets, catch = state.lateral, (None, None), state.catch
         if self.track == "position":
             refs, lateral, targets = self.position_targets(state, inp)
         else:
-            refs = self.reference_sticks(inp)
+            th, dth, d2th, rest = self.reference_theta(inp)
+            coll_ref = actuator_inverse(th, dth, d2th, self.model)
+            if self.catch_up:
+                c, catch = catch_up_step(catch, th, dth, coll_ref, self.model, self.dt,
+                                         self.catch_up, self.saturate)
+                coll_ref = coll_ref + c
+            refs = (coll_ref, *rest)
         s_c, s_r, s_p, s_y = emulator_scalings_3d(self.model,
                                                   getattr(self.law, "unit_scalings", False))
         obs = LawInput3D(inp.t, self.dt, inp.x_s, inp.x_h, f1, f2, f3, f4, n, *refs,
@@ -139,5 +164,5 @@ class EmulationLayer3D:
         out = clip_sticks_3d(sticks, obs, self.law, params, self.saturate)
         new = LayerState3D(advance_integral(state.roll, f1 - f2, self.dt),
                            advance_integral(state.pitch, f3 - f4, self.dt),
-                           advance_integral(state.yaw, n, self.dt), law_state, lateral)
+                           advance_integral(state.yaw, n, self.dt), law_state, lateral, catch)
         return new, out

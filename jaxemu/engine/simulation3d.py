@@ -32,7 +32,7 @@ from .simulation import check_run_inputs, run_batched, run_steps, simulate_optio
 
 __all__ = ["simulate_3d", "landing_loop_3d", "check_3d"]
 
-_PLANAR_ONLY = {"adapt": "none", "catch_up": 0}
+_PLANAR_ONLY = {"adapt": "none"}
 
 
 def landing_loop_3d(traj, law, params: Params, options: Options = Options(), *,
@@ -45,7 +45,8 @@ def landing_loop_3d(traj, law, params: Params, options: Options = Options(), *,
                              parts.desired if options.reference == "desired" else None,
                              track_weight=options.track_weight, lateral=options.lateral_gains,
                              inversion=options.inversion, reference=options.reference,
-                             track=options.track, saturate=options.saturate, dt=options.dt)
+                             track=options.track, saturate=options.saturate, dt=options.dt,
+                             catch_up=options.catch_up)
     ctrl = parts.controller if controller is None else controller
     return SpatialLoop(ctrl, layer, parts.x_s0, parts.n_own, desired=parts.desired,
                        disturbance=NoDisturbance() if disturbance is None else disturbance,
