@@ -31,7 +31,7 @@ def _run(*args):
 LANDING_ARGV = ["--dims", "3", "--mode", "feedback", "--steps", "2", "--batch", "3", "--z0",
                 "-8", "-4", "--tf", "2", "3", "--phi0", "-0.3", "0.3", "--pitch0", "-0.3", "0.3",
                 "--robust", "cvar", "--alpha", "0.5", "--no-progress", "--checkpoint-every",
-                "1", "--no-report"]
+                "1", "--no-report", "--catch-up", "3"]
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,7 @@ def test_gains_file_records_the_dimension(tmp_path):
 def test_tune_writes_a_3d_file_that_simulate_replays(tuned, x64):
     out, stdout = tuned
     gf = read_gains_file(str(out))
-    assert gf["dims"] == 3 and gf["mode"] == "feedback"
+    assert gf["dims"] == 3 and gf["mode"] == "feedback" and gf["options"]["catch_up"] == 3
     assert gf["gains"] != je.default_gains_3d("feedback")           # the steps moved them
     cfg = TuneConfig.from_dict(json.loads(out.read_text())["config"])
     assert cfg.dims == 3 and cfg.ranges3d.pitch0 == (-0.3, 0.3)
