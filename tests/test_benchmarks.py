@@ -102,3 +102,27 @@ def test_benchmark_modes_without_a_smoke_run_refuse_it_before_anything_runs(
     with pytest.raises(SystemExit) as e:
         mod.main(argv)
     assert e.value.code == 2 and match in capsys.readouterr().err
+
+
+def test_cases_csvs_hold_their_ranges(tmp_path):
+    """`benchmarks.cases3d`: the random 3-D landings are feasible and in the default ranges; the
+    paper-setting ones (`--paper`) in theirs, with tf 10 s; the two kinds together refused."""
+    import csv
+    import math
+    from benchmarks import cases3d
+    assert cases3d.main(["--n", "50", "--out", str(tmp_path / "a.csv")]) == 0
+    assert cases3d.main(["--paper", "--n", "50", "--out", str(tmp_path / "p.csv")]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "a.csv")))
+    assert len(rows) == 50 and list(rows[0]) == ["z0", "phi0", "pitch0", "tf"]
+    for r in rows:
+        z0, tf = float(r["z0"]), float(r["tf"])
+        assert -300 <= z0 <= -30 and 8 <= tf <= 20 and 6 * abs(z0) / tf**2 <= 12
+        assert max(abs(float(r["phi0"])), abs(float(r["pitch0"]))) <= math.pi / 5
+    rows = list(csv.DictReader(open(tmp_path / "p.csv")))
+    assert len(rows) == 50 and list(rows[0]) == ["z0", "phi0", "tf"]
+    assert all(-200 <= float(r["z0"]) <= -50 and abs(float(r["phi0"])) <= 0.6
+               and float(r["tf"]) == 10 for r in rows)
+    assert len({r["z0"] for r in rows}) == 50                     # drawn, not one repeated row
+    with pytest.raises(SystemExit) as e:
+        cases3d.main(["--paper", "--diverts", "edges", "--out", str(tmp_path / "x.csv")])
+    assert e.value.code == 2 and not (tmp_path / "x.csv").exists()
