@@ -241,6 +241,38 @@ def test_a_hand_set_network_shifts_the_reference_sticks_by_its_output(x64):
     assert np.max(np.abs(np.asarray(r.z_h - plain.z_h))) > 1e-4    # the helicopter did move
 
 
+def test_the_reports_parts_are_the_networks_output_and_the_laws_own(x64, tmp_path):
+    """`tuning.report.learned_parts` (the report's `_learned.png`) on a hand-set network: its
+    learned correction is the NumPy forward pass on the NumPy-rebuilt features (as above), the
+    law's part is the applied sticks minus the reference the law got, and the run without the
+    network is the plain rollout; the figure is written."""
+    from tuning import report
+    from tuning.config import TuneConfig
+    p, traj = je.paper_params(), je.landing_trajectory(**TRAJ)
+    net, g = _net(last=0.2), je.default_gains("feedback")
+    cfg = TuneConfig(mode="feedback", steps=1, learned="mlp")
+    parts = report.learned_parts(cfg, g, dict(TRAJ), p, options={"learned": net})
+    plain = je.simulate(traj, g, p, mode="feedback")
+    r = je.simulate(traj, g, p, mode="feedback", learned=net)
+    x = _numpy_features(plain, traj, p) / np.asarray(planar_scales(p)[0])
+    for k, d in enumerate(net.layers):
+        x = x @ np.asarray(d.weight, float).T + np.asarray(d.bias, float)
+        x = np.tanh(x) if k < len(net.layers) - 1 else x
+    shift = x * np.asarray(net.out_scale)
+    for i, key in enumerate(("coll", "roll")):
+        np.testing.assert_allclose(parts[key]["learned"], shift[:, i], rtol=1e-11, atol=1e-15)
+        np.testing.assert_array_equal(parts[key]["ref"], np.asarray(getattr(plain,
+                                                                            f"delta_{key}ref")))
+        np.testing.assert_array_equal(parts[key]["law"],
+                                      np.asarray(getattr(r, f"delta_{key}"), float)
+                                      - np.asarray(getattr(r, f"delta_{key}ref"), float))
+    np.testing.assert_array_equal(parts["e_z_without"], np.asarray(plain.z_h - plain.z_s))
+    assert np.max(np.abs(parts["e_z"] - parts["e_z_without"])) > 1e-4
+    path = report.plot_learned_parts(cfg, g, dict(TRAJ), str(tmp_path / "l.png"), p,
+                                     options={"learned": net})
+    assert (tmp_path / "l.png").stat().st_size > 20_000 and path.endswith("l.png")
+
+
 def test_the_correction_reads_nothing_of_the_helicopter(x64):
     p, traj = je.paper_params(), je.landing_trajectory(**TRAJ)
     law = je.make_law("feedback", je.default_gains("feedback"))

@@ -13,8 +13,8 @@ from jaxemu.core.options import LATERAL_NOTE
 from .evaluate import evaluate_cases, summarise
 from .optim import from_theta
 
-__all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "paper_trials",
-           "margins_summary", "format_margins"]
+__all__ = ["evaluation", "format_table", "plot_loss", "plot_worst", "plot_learned_parts",
+           "learned_parts", "paper_trials", "margins_summary", "format_margins"]
 
 
 def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
@@ -212,6 +212,40 @@ def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None,
     sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})
     r = je.simulate(sc, gains, params, mode=cfg.mode, **opts)
     return cfg.kind.plot(r, sc, case, cfg.mode, path)
+
+
+def learned_parts(cfg, gains: je.Gains, case: dict, params=None, options: dict | None = None):
+    """The parts of `jaxemu.io.plots.plot_learned` on one case: the rollout with the file's
+    network and the same one without it (options' "learned" set to None). The spacecraft side
+    is the same in both (it does not see the helicopter), so with reference="spacecraft" and
+    no adaptation the network's correction is exactly the difference of the two reference
+    sticks; with adaptation the difference also holds the adaptation's own change."""
+    params = je.paper_params() if params is None else params
+    opts = dict(cfg.options if options is None else options)
+    sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})
+    r = je.simulate(sc, gains, params, mode=cfg.mode, **opts)
+    r0 = je.simulate(sc, gains, params, mode=cfg.mode, **{**opts, "learned": None})
+    a = lambda x: np.asarray(x, float)
+    parts = {"t": a(r.t), "e_z": a(r.z_h) - a(r.z_s), "e_z_without": a(r0.z_h) - a(r0.z_s),
+             "ref_label": "inversion's reference" + (" with the catch-up"
+                                                     if opts.get("catch_up") else "")}
+    for key in ("coll", "roll"):
+        ref, ref0 = a(getattr(r, f"delta_{key}ref")), a(getattr(r0, f"delta_{key}ref"))
+        parts[key] = {"ref": ref0, "learned": ref - ref0, "law": a(getattr(r, f"delta_{key}")) - ref}
+    return parts
+
+
+def plot_learned_parts(cfg, gains: je.Gains, case: dict, path: str, params=None,
+                       options: dict | None = None) -> str:
+    """The report's figure of the learned correction beside the stick law's part on `case`
+    (the worst held-out landing): `learned_parts`, then `jaxemu.io.plots.plot_learned`."""
+    from jaxemu.io.plots import plot_learned
+    parts = learned_parts(cfg, gains, case, params, options)
+    where = ", ".join(f"{k} {float(v):.4g}" for k, v in case.items() if k in cfg.kind.columns[:3])
+    adapt = dict(cfg.options if options is None else options).get("adapt", "none")
+    note = "" if adapt == "none" else f" (the correction also holds adapt={adapt!r}'s change)"
+    return plot_learned(parts, path, f"learned feed-forward on the worst held-out case: {where}"
+                                     f"{note}")
 
 
 def stage1_gains(payload) -> je.Gains | None:

@@ -360,6 +360,10 @@ def _report(cfg: TuneConfig, payload: dict, out: str) -> None:
                              label=report.loss_label(cfg)),
             report.plot_worst(cfg, tuned, ev["worst_heldout"], stem + "_worst.png",
                               params=params, options=payload["options"])]
+    if cfg.learned:
+        pngs.append(report.plot_learned_parts(cfg, tuned, ev["worst_heldout"],
+                                              stem + "_learned.png", params=params,
+                                              options=payload["options"]))
     write_json_atomic(out, {**payload, **extra})
     print("wrote " + ", ".join([out] + pngs))
     print("gains: " + ", ".join(f"{k}={v:.6g}" for k, v in payload["gains"].items()))

@@ -329,3 +329,44 @@ def plot_bound(res: dict, path: str, title: str = "") -> str:
     for a in ax.ravel():
         a.set_xlabel("t [s]")
     return save_figure(plt, fig, path, title)
+
+
+def plot_learned(parts: dict, path: str, title: str = "") -> str:
+    """Where the sticks of a rollout with a learned feed-forward come from (docs/learned.md):
+    per stick, the inversion's reference, the network's correction and the stick law's part
+    (the applied stick minus the reference it was given), over the first 3 s and the whole
+    flight; the height error with and without the network. `parts`: t (n + 1), and for "coll"
+    and "roll" the (n,) arrays "ref", "learned", "law"; "e_z" and "e_z_without" (n + 1);
+    optionally "ref_label"."""
+    plt = pyplot()
+    t = np.asarray(parts["t"])
+    fig, ax = plt.subplots(3, 2, figsize=(12, 9))
+    for i, (key, label) in enumerate((("coll", "collective"), ("roll", "roll cyclic"))):
+        for j, k in enumerate((t[:-1] <= 3.0, np.ones(len(t) - 1, bool))):
+            a, p = ax[i, j], parts[key]
+            b = a.twinx()                  # the reference is 10-100x the corrections
+            b.plot(t[:-1][k], np.asarray(p["ref"])[k], "C7-", lw=0.8,
+                   label=parts.get("ref_label", "inversion's reference") + " (right axis)")
+            b.set_ylabel("reference [rad]", color="C7")
+            a.plot(t[:-1][k], np.asarray(p["learned"])[k], "C3-", lw=1.4,
+                   label="learned correction")
+            a.plot(t[:-1][k], np.asarray(p["law"])[k], "C0-", lw=1.0,
+                   label="stick law's part and clipping (applied - reference)")
+            a.set_ylabel(f"{label}: corrections [rad]")
+            a.grid(alpha=0.3)
+            if i == j == 0:
+                h = a.get_legend_handles_labels()
+                g = b.get_legend_handles_labels()
+                a.legend(h[0] + g[0], h[1] + g[1], fontsize=8)
+    ax[0, 0].set_title("first 3 s", fontsize=10)
+    ax[0, 1].set_title("whole flight", fontsize=10)
+    for j, k in enumerate((t <= 3.0, np.ones(len(t), bool))):
+        a = ax[2, j]
+        a.plot(t[k], np.asarray(parts["e_z"])[k], "C3-", lw=1.2, label="with the network")
+        a.plot(t[k], np.asarray(parts["e_z_without"])[k], "C7--", lw=1.0,
+               label="the same gains without it")
+        a.set_ylabel("$e_z = z_h - z_s$ [m]")
+        a.set_xlabel("t [s]")
+        a.grid(alpha=0.3)
+    ax[2, 0].legend(fontsize=8)
+    return save_figure(plt, fig, path, title)
