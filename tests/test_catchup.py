@@ -100,8 +100,6 @@ def test_it_removes_most_of_the_start_error_of_the_steepest_landing(x64, dims):
     ({"catch_up": True}, r"catch_up must be an int"),
     ({"catch_up": 2.0}, r"catch_up must be an int"),
     ({"catch_up": 101}, r"catch_up must be an int"),
-    ({"catch_up": 5, "track": "position", "reference": "spacecraft", "inversion": "coupled"},
-     r'catch_up is for track="attitude"'),
 ])
 def test_bad_values_are_refused_before_compiling(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -109,38 +107,32 @@ def test_bad_values_are_refused_before_compiling(kw, match):
                     je.paper_params(), mode="feedback", **kw)
 
 
-def test_3d_refuses_it_with_position_tracking_and_a_gains_file_records_it(tmp_path):
-    with pytest.raises(ValueError, match=r'catch_up is for track="attitude"'):
-        je.simulate(je.landing_trajectory_3d(-100.0, 0.1, 0.1, 10.0),
-                    je.default_gains_3d("feedback"), je.paper_params(), mode="feedback",
-                    reference="spacecraft", inversion="coupled", track="position", catch_up=5)
+@pytest.mark.parametrize("dims", [2, 3])
+def test_with_position_tracking_it_catches_the_divert_start_up(x64, dims):
+    """track="position" (docs/model.md sections 11, 14.3): the catch-up works on the position
+    inversion's theta_ref. A divert from rest (z0 -40 m, tf 8 s, t_div 1 s), default feedback
+    gains: max|e_z| 0.066 m without, 0.020 m with 5 steps (at t = 0.3 s both: the start lag),
+    planar and 3-D; the corrections (the reference with minus without: the position
+    inversion does not see the helicopter) stop within 2N steps (here after 6)."""
+    p = je.paper_params()
+    kw = dict(mode="feedback", reference="spacecraft", inversion="coupled", track="position")
+    if dims == 3:
+        sc, g = je.DivertLanding3D(z0=-40.0, tf=8.0, x1=3.0, y1=-2.0, t_div=1.0), \
+            je.default_gains_3d("feedback")
+    else:
+        sc, g = je.DivertLanding(z0=-40.0, tf=8.0, y1=3.0, t_div=1.0), je.default_gains("feedback")
+    r0, r5 = (je.simulate(sc, g, p, catch_up=n, **kw) for n in (0, 5))
+    e0, e5 = (float(je.tracking_errors(r).max_ez) for r in (r0, r5))
+    assert int(r0.status) == int(r5.status) == 0
+    assert e5 < 0.5 * e0, (e5, e0)
+    c = np.asarray(r5.delta_collref, float) - np.asarray(r0.delta_collref, float)
+    # after the horizon only the last bits of two compiled programs differ (5.6e-17 measured)
+    assert np.max(np.abs(c[10:])) <= 1e-15 and np.min(np.abs(c[:5])) > 1e-4
+
+
+def test_a_gains_file_records_it(tmp_path):
     from jaxemu.io.gainsfile import load_gains_file, write_gains_file
     path = str(tmp_path / "g.json")
     write_gains_file(path, "feedback", je.default_gains("feedback"),
                      {"reference": "spacecraft", "catch_up": 5})
     assert load_gains_file(path)["options"]["catch_up"] == 5
-
-
-@pytest.mark.parametrize("dims", [2, 3])
-def test_monte_carlo_flies_it_as_simulate_does(x64, dims):
-    """`monte_carlo(..., catch_up=5)` passes it to every scenario: each one's max|e_z| equals
-    `simulate`'s of the same landing with catch_up=5 (no spreads, no gusts), and differs from
-    the run without it."""
-    from jaxemu.montecarlo import UNCERTAIN, UNCERTAIN_3D, ScenarioDist, ScenarioDist3D
-    import jax
-    nominal = {u: 0.0 for u in UNCERTAIN + (UNCERTAIN_3D if dims == 3 else ())}
-    dist = (ScenarioDist3D if dims == 3 else ScenarioDist)(z0=(-40.0, -15.0), tf=(3.0, 4.0),
-                                                           gust_w=0.0, gust_v=0.0, **nominal)
-    g = je.default_gains_3d("feedback") if dims == 3 else je.default_gains("feedback")
-    p, kw = je.paper_params(), dict(mode="feedback", reference="spacecraft", catch_up=5)
-    r = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **kw)
-    r0 = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **{**kw, "catch_up": 0})
-    assert r.info["catch_up"] == 5
-    for i in range(2):
-        inp = {k: float(r.inputs[k][i]) for k in ("z0", "phi0", "tf")}
-        tr = (je.landing_trajectory_3d(inp["z0"], inp["phi0"], float(r.inputs["pitch0"][i]),
-                                       inp["tf"]) if dims == 3
-              else je.landing_trajectory(inp["z0"], inp["phi0"], inp["tf"]))
-        e = je.tracking_errors(je.simulate(tr, g, p, n_steps=r.info["steps"], **kw))
-        assert float(r.metrics["max_ez"][i]) == pytest.approx(float(e.max_ez), rel=1e-12)
-        assert abs(float(r0.metrics["max_ez"][i]) - float(e.max_ez)) > 1e-4

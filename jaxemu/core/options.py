@@ -236,9 +236,7 @@ def check_options(options: dict) -> dict:
     as_lateral_gains(full["lateral_gains"])
     _one_of("adapt", full["adapt"], ADAPTS)
     as_adapt_gains(full["adapt_gains"])
-    if check_catch_up(full["catch_up"]) and full["track"] != "attitude":
-        raise ValueError('catch_up is for track="attitude" so far (the position inversion\'s '
-                         'collective is not caught up yet: docs/model.md section 16.3)')
+    check_catch_up(full["catch_up"])
     if full["track"] == "position" and (full["reference"] != "spacecraft"
                                         or full["inversion"] != "coupled"):
         raise ValueError('track="position" inverts the spacecraft\'s simulated motion through '

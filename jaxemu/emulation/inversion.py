@@ -15,7 +15,8 @@ from ..core.params import Params
 
 __all__ = ["theta_reference", "reference_sticks", "field_reference_sticks", "desired_theta",
            "field_theta",
-           "spacecraft_reference_sticks", "position_reference_sticks", "actuator_inverse",
+           "spacecraft_reference_sticks", "position_reference_sticks", "position_theta",
+           "actuator_inverse",
            "jvp_along", "lie_derivatives"]
 
 
@@ -156,6 +157,13 @@ def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
     all time derivatives exact Lie derivatives (nested `jax.jvp`, up to the 4th of h_s, y_s).
     Returns (delta_collref, delta_rollref, phi_t).
     """
+    th, dth, d2th, roll_ref, ph = position_theta(x_s, t, field, model, weight)
+    return actuator_inverse(th, dth, d2th, model), roll_ref, ph
+
+
+def position_theta(x_s, t, field, model: Params, weight=1.0):
+    """(theta_ref, theta_ref', theta_ref'', delta_rollref, phi_t) of
+    `position_reference_sticks` (for the catch-up of `jaxemu.emulation.catchup`)."""
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
 
@@ -176,4 +184,4 @@ def position_reference_sticks(x_s, t, field, model: Params, weight=1.0):
 
     (th, ph), (dth, dph), (d2th, d2ph) = lie_derivatives(lambda z, s: (theta(z, s), phi_t(z, s)),
                                                   x_s, t, field)
-    return actuator_inverse(th, dth, d2th, model), _roll(dph, d2ph, model), ph
+    return th, dth, d2th, _roll(dph, d2ph, model), ph

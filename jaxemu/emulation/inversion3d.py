@@ -40,6 +40,7 @@ from .inversion import POSITION_ROLL_LIMIT, actuator_inverse, jvp_along, lie_der
 
 __all__ = ["thrust_reference_3d", "reference_sticks_3d", "field_reference_sticks_3d",
            "desired_theta_3d", "field_theta_3d", "position_reference_sticks_3d",
+           "position_theta_3d",
            "POSITION_TILT_LIMIT"]
 
 #: Largest roll and pitch [rad] 3-D position tracking asks the helicopter for (the planar
@@ -173,6 +174,14 @@ def position_reference_sticks_3d(x_s, t, field, model: Params, weight=1.0):
     spacecraft's position). Returns (delta_collref, delta_rollref, delta_pitchref,
     delta_yawref, phi_t, theta_t).
     """
+    th, dth, d2th, rest, phi_t, theta_t = position_theta_3d(x_s, t, field, model, weight)
+    return (actuator_inverse(th, dth, d2th, model), *rest, phi_t, theta_t)
+
+
+def position_theta_3d(x_s, t, field, model: Params, weight=1.0):
+    """(theta_ref, theta_ref', theta_ref'', (delta_rollref, delta_pitchref, delta_yawref),
+    phi_t, theta_t) of `position_reference_sticks_3d` (for the catch-up of
+    `jaxemu.emulation.catchup`)."""
     t = jnp.asarray(t, dtype=jnp.result_type(float))
     sc = (lambda z: z.x) if isinstance(x_s, LoopPoint) else (lambda z: z)
     vel = lambda z, s: (lambda f: (f.x, f.y, f.z))(sc(field(z, s)))
@@ -191,6 +200,6 @@ def position_reference_sticks_3d(x_s, t, field, model: Params, weight=1.0):
     (th, gamma, ang), (dth, _, dang), (d2th, _, d2ang) = lie_derivatives(targets, x_s, t, field)
     rates, drates = jax.jvp(_body_rates, (ang, dang), (dang, d2ang))
     (p, q, r), (dp, dq, dr) = rates, drates
-    return (actuator_inverse(th, dth, d2th, model), (dp + model.k13 * p) / model.k12,
-            (dq + model.k15 * q) / model.k14,
-            (dr + model.k17 * r) / model.k16 + _yaw_feedforward(gamma, model), ang[0], ang[1])
+    return th, dth, d2th, ((dp + model.k13 * p) / model.k12, (dq + model.k15 * q) / model.k14,
+                           (dr + model.k17 * r) / model.k16 + _yaw_feedforward(gamma, model)), \
+        ang[0], ang[1]

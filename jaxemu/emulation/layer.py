@@ -26,8 +26,9 @@ before the adaptation's correction and the law's D/D1 terms; its features
 
 catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
 over steps 0 .. N-1, the stick sequence that brings the collective actuator from its known
-start (theta_hover, at rest) onto the state the inversion assumes (track="attitude"); it is
-added last, after the learned and the adaptation's corrections. 0 (the default) leaves the
+start (theta_hover, at rest) onto the state the inversion assumes (either track: the attitude
+or the position inversion's theta_ref); it is added last, after the learned and the
+adaptation's corrections. 0 (the default) leaves the
 step as it was.
 """
 from __future__ import annotations
@@ -44,7 +45,8 @@ from ..plants.spacecraft import SpacecraftState, spacecraft_acceleration_z
 from .adaptation import adapt_init, adapt_record, adapt_step
 from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
-from .inversion import actuator_inverse, desired_theta, field_theta, position_reference_sticks
+from .inversion import (actuator_inverse, desired_theta, field_theta, position_reference_sticks,
+                        position_theta)
 from .laws import LawInput, check_law, clip_sticks, law_closes_loop, law_scalings
 
 __all__ = ["EmulationLayer", "LayerInput", "LayerState"]
@@ -161,8 +163,9 @@ class EmulationLayer:
                                          inp.x_h.h, inp.x_h.phi, self.dt)
         if self.track == "position":
             point = inp.x_s if inp.point is None else inp.point
-            coll_ref, roll_ref, phi_t = position_reference_sticks(
-                point, inp.t, inp.field, model, self.track_weight)
+            th, dth, d2th, roll_ref, phi_t = position_theta(point, inp.t, inp.field, model,
+                                                            self.track_weight)
+            coll_ref = actuator_inverse(th, dth, d2th, model)
             g = self.lateral
             lat, lateral = pid_step(state.lateral, inp.x_s.y - inp.x_h.y, g.k_y, g.kd_y, g.ki_y,
                                 self.dt)

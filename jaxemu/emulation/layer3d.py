@@ -26,7 +26,7 @@ in the plane: w = 0 is attitude tracking through the same path).
 catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
 over steps 0 .. N-1, the stick sequence that brings the collective actuator from its known
 start (theta_hover, at rest; section 14's helicopter starts as the planar one does) onto the
-state the collective inversion assumes (track="attitude"), as in the plane; the yaw
+state the collective inversion assumes (either track), as in the plane; the yaw
 feed-forward still cancels the torque of the reference's thrust. 0 (the default) leaves the
 step as it was.
 """
@@ -45,7 +45,7 @@ from ..plants.spacecraft3d import spacecraft3d_acceleration_z
 from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
 from .inversion import actuator_inverse
-from .inversion3d import desired_theta_3d, field_theta_3d, position_reference_sticks_3d
+from .inversion3d import desired_theta_3d, field_theta_3d, position_theta_3d
 from .laws import check_law, law_closes_loop
 from .laws3d import LawInput3D, clip_sticks_3d, emulator_scalings_3d
 
@@ -128,11 +128,12 @@ class EmulationLayer3D:
         return (actuator_inverse(th, dth, d2th, self.model), *rest)
 
     def position_targets(self, state: LayerState3D, inp: LayerInput3D):
-        """track="position": the four reference sticks, the lateral PIDs' new state and the
-        (roll, pitch) targets of the module docstring."""
+        """track="position": (theta_ref, theta_ref', theta_ref'', the other three reference
+        sticks), the lateral PIDs' new state and the (roll, pitch) targets of the module
+        docstring."""
         point = inp.x_s if inp.point is None else inp.point
-        *refs, phi_t, theta_t = position_reference_sticks_3d(point, inp.t, inp.field,
-                                                             self.model, self.track_weight)
+        *refs, phi_t, theta_t = position_theta_3d(point, inp.t, inp.field, self.model,
+                                                  self.track_weight)
         g, (s_x, s_y) = self.lateral, state.lateral
         a_x, s_x = pid_step(s_x, inp.x_s.x - inp.x_h.x, g.k_y, g.kd_y, g.ki_y, self.dt)
         a_y, s_y = pid_step(s_y, inp.x_s.y - inp.x_h.y, g.k_y, g.kd_y, g.ki_y, self.dt)
@@ -146,15 +147,15 @@ class EmulationLayer3D:
         d2z = spacecraft3d_acceleration_z(inp.x_s, inp.thrust, params)
         lateral, targets, catch = state.lateral, (None, None), state.catch
         if self.track == "position":
-            refs, lateral, targets = self.position_targets(state, inp)
+            (th, dth, d2th, rest), lateral, targets = self.position_targets(state, inp)
         else:
             th, dth, d2th, rest = self.reference_theta(inp)
-            coll_ref = actuator_inverse(th, dth, d2th, self.model)
-            if self.catch_up:
-                c, catch = catch_up_step(catch, th, dth, coll_ref, self.model, self.dt,
-                                         self.catch_up, self.saturate)
-                coll_ref = coll_ref + c
-            refs = (coll_ref, *rest)
+        coll_ref = actuator_inverse(th, dth, d2th, self.model)
+        if self.catch_up:
+            c, catch = catch_up_step(catch, th, dth, coll_ref, self.model, self.dt,
+                                     self.catch_up, self.saturate)
+            coll_ref = coll_ref + c
+        refs = (coll_ref, *rest)
         s_c, s_r, s_p, s_y = emulator_scalings_3d(self.model,
                                                   getattr(self.law, "unit_scalings", False))
         obs = LawInput3D(inp.t, self.dt, inp.x_s, inp.x_h, f1, f2, f3, f4, n, *refs,
