@@ -1,5 +1,6 @@
 """The benchmark peers agree with jaxemu, and every benchmark runs in its smoke mode."""
 import json
+import re
 import os
 import subprocess
 import sys
@@ -126,3 +127,20 @@ def test_cases_csvs_hold_their_ranges(tmp_path):
     with pytest.raises(SystemExit) as e:
         cases3d.main(["--paper", "--diverts", "edges", "--out", str(tmp_path / "x.csv")])
     assert e.value.code == 2 and not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["nofile.json"], "cannot read gains file"),
+    (["G", "--n", "-1"], r"catch_up must be an int of steps in \[0, 100\]"),
+    (["G", "--limit", "0"], "--limit must be >= 1"),
+    (["G3"], "is a 3-D gains file: the sweep is planar"),
+])
+def test_the_catch_up_sweep_refuses_bad_input_before_flying(tmp_path, capsys, argv, match):
+    from benchmarks import catchup
+    from jaxemu.io.gainsfile import write_gains_file
+    write_gains_file(str(tmp_path / "G"), "feedback", je.default_gains("feedback"), {})
+    write_gains_file(str(tmp_path / "G3"), "feedback", je.default_gains_3d("feedback"), {})
+    argv = [str(tmp_path / a) if a in ("G", "G3") else a for a in argv]
+    with pytest.raises(SystemExit) as e:
+        catchup.main(argv)
+    assert e.value.code == 2 and re.search(match, capsys.readouterr().err)
