@@ -71,52 +71,49 @@ def actuator_step_map(model: Params, dt: float):
     return M, g
 
 
-def _powers(model: Params, dt: float, n: int):
-    """[g, M g, ..., M^(n-1) g] and [I, M, ..., M^n] of `actuator_step_map`."""
+def _horizons(m0, model: Params, dt: float, lo: int, hi: int):
+    """(K, hi) least-norm sticks [rad] of the horizons m = lo .. hi (row m - lo, zero past m),
+    all at once (module docstring): with p_j = M^j g, horizon m's normal matrix is the sum of
+    p_j p_j^T over j < m (a cumulative sum) and its sticks c_k = p_(m-1-k) . y_m, y_m solving
+    it against -M^m m0 (2 x 2, closed form: no LAPACK call in compiled code,
+    docs/performance.md). Vectorised over the horizons, so the program does not grow with hi^2."""
     M, g = actuator_step_map(model, dt)
     cols, Mn = [g], [jnp.eye(2, dtype=M.dtype)]
-    for _ in range(n):
+    for _ in range(hi):
         cols.append(M @ cols[-1])
         Mn.append(M @ Mn[-1])
-    return cols[:n], Mn
-
-
-def _least_norm(cols, Mn, m0, n: int):
-    """The least-norm (n,) sticks of horizon n (module docstring)."""
-    G = jnp.stack(cols[:n][::-1], axis=1)                 # (2, n): [M^(n-1) g, ..., g]
-    rhs = -Mn[n] @ m0
-    if n == 1:                           # one step cannot zero both: the least-squares one
-        return (G.T @ rhs) / jnp.sum(G * G)
-    # the 2 x 2 normal matrix solved in closed form: no LAPACK call in compiled code
-    # (docs/performance.md)
-    (a, b), (_, d) = G @ G.T
+    P = jnp.stack(cols[:hi])                                  # (hi, 2): p_0 .. p_(hi-1)
+    ms = jnp.arange(lo, hi + 1)
+    S = jnp.cumsum(P[:, :, None] * P[:, None, :], axis=0)[ms - 1]     # (K, 2, 2)
+    rhs = -jnp.stack(Mn)[ms] @ m0                                  # (K, 2)
+    a, b, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
     det = a * d - b * b
-    y = jnp.stack([d * rhs[0] - b * rhs[1], a * rhs[1] - b * rhs[0]]) / det
-    return G.T @ y
+    y = jnp.stack([d * rhs[:, 0] - b * rhs[:, 1], a * rhs[:, 1] - b * rhs[:, 0]], -1)
+    y = y / jnp.where(ms == 1, 1.0, det)[:, None]                 # (m = 1: replaced below)
+    k = jnp.arange(hi)
+    idx = ms[:, None] - 1 - k[None, :]                             # (K, hi)
+    c = jnp.where(idx >= 0, jnp.sum(P[jnp.maximum(idx, 0)] * y[:, None, :], -1), 0.0)
+    if lo == 1:                          # one step cannot zero both: the least-squares one
+        c = c.at[0].set(jnp.where(k == 0, (P[0] @ rhs[0]) / (P[0] @ P[0]), 0.0))
+    return c
 
 
 def catch_up_sticks(m0, model: Params, dt: float, n: int):
     """The least-norm (n,) stick corrections [rad] that take the actuator mismatch m0 =
     (theta error [rad], rate error [rad/s]) to zero after n steps (module docstring)."""
-    cols, Mn = _powers(model, dt, n)
-    return _least_norm(cols, Mn, m0, n)
+    return _horizons(m0, model, dt, n, n)[0]
 
 
 def catch_up_within(m0, base, model: Params, dt: float, n: int):
     """(2n,) corrections [rad]: those of the shortest horizon in n .. 2n whose sticks base +
     c_k stay in the model's [coll_min, coll_max], zero-padded (2n's when none does; module
     docstring). `base`: the collective reference [rad] they are added to."""
-    cols, Mn = _powers(model, dt, 2 * n)
-    best = None
-    for m in range(2 * n, n - 1, -1):    # longest first: a shorter feasible one replaces it
-        c = jnp.concatenate([_least_norm(cols, Mn, m0, m), jnp.zeros((2 * n - m,), m0.dtype)])
-        if best is None:
-            best = c
-            continue
-        s = base + c[:m]
-        fits = jnp.all((s >= model.coll_min) & (s <= model.coll_max))
-        best = jnp.where(fits, c, best)
-    return best
+    c = _horizons(m0, model, dt, n, 2 * n)                         # (n + 1, 2n)
+    valid = jnp.arange(2 * n)[None, :] < jnp.arange(n, 2 * n + 1)[:, None]
+    s = base + c
+    fits = jnp.all(~valid | ((s >= model.coll_min) & (s <= model.coll_max)), axis=1)
+    first = jnp.where(jnp.any(fits), jnp.argmax(fits), n)
+    return c[first]
 
 
 def catch_up_step(state: CatchUpState, theta_req, dtheta_req, base, model: Params, dt: float,
