@@ -54,6 +54,9 @@ def main(argv=None) -> int:
         gf = load_gains_file(a.gains)
         if gf.get("dims", 2) != 2:
             ap.error(f"{a.gains} is a {gf['dims']}-D gains file: the sweep is planar")
+        kind = (gf.get("scenario") or {}).get("kind", "landing")
+        if kind != "landing":
+            ap.error(f"{a.gains} was tuned on {kind} scenarios: the sweep flies landings")
         from jaxemu.core.options import check_catch_up
         for n in a.n:
             check_catch_up(n)

@@ -134,13 +134,18 @@ def test_cases_csvs_hold_their_ranges(tmp_path):
     (["G", "--n", "-1"], r"catch_up must be an int of steps in \[0, 100\]"),
     (["G", "--limit", "0"], "--limit must be >= 1"),
     (["G3"], "is a 3-D gains file: the sweep is planar"),
+    (["GD"], "was tuned on divert scenarios: the sweep flies landings"),
 ])
 def test_the_catch_up_sweep_refuses_bad_input_before_flying(tmp_path, capsys, argv, match):
     from benchmarks import catchup
     from jaxemu.io.gainsfile import write_gains_file
     write_gains_file(str(tmp_path / "G"), "feedback", je.default_gains("feedback"), {})
     write_gains_file(str(tmp_path / "G3"), "feedback", je.default_gains_3d("feedback"), {})
-    argv = [str(tmp_path / a) if a in ("G", "G3") else a for a in argv]
+    import json
+    d = json.loads((tmp_path / "G").read_text())
+    d["scenario"] = {"kind": "divert", "ranges": {}}
+    (tmp_path / "GD").write_text(json.dumps(d))
+    argv = [str(tmp_path / a) if a in ("G", "G3", "GD") else a for a in argv]
     with pytest.raises(SystemExit) as e:
         catchup.main(argv)
     assert e.value.code == 2 and re.search(match, capsys.readouterr().err)

@@ -29,8 +29,8 @@ def _exact_least_norm(m0, n, p, dt=0.01):
     return np.linalg.pinv(G) @ (-np.linalg.matrix_power(M, n) @ m0)
 
 
-@pytest.mark.parametrize("dims, n, saturate", [(2, 2, True), (2, 5, True), (2, 12, True),
-                                               (3, 5, True), (2, 2, False)])
+@pytest.mark.parametrize("dims, n, saturate", [(2, 1, True), (2, 2, True), (2, 5, True),
+                                               (2, 12, True), (3, 5, True), (2, 2, False)])
 def test_after_the_horizon_the_actuator_is_on_the_state_the_inversion_assumes(x64, dims, n,
                                                                               saturate):
     """The corrections (the reference with the catch-up minus without: the desired-trajectory
@@ -41,8 +41,9 @@ def test_after_the_horizon_the_actuator_is_on_the_state_the_inversion_assumes(x6
     computed on the RK4 step, the reference here is the exact flow) where no catch-up leaves
     0.018-0.050 rad / 0.17-0.32 rad/s. The horizon: n without saturation; with it, the shortest
     of n .. 2n whose sticks keep the collective within its limits (2n if none), decided here
-    from the exact map's least-norm sticks: on this landing (6 m/s^2 at the start) n = 2 needs
-    all of 2n = 4 and still leaves the limits, n = 5 takes 7 steps, n = 12 its own 12. In 3-D
+    from the exact map's least-norm sticks (never one step, which cannot zero both: n = 1 flies
+    2): on this landing (6 m/s^2 at the start) n = 2 needs all of 2n = 4 and still leaves the
+    limits, n = 5 takes 7 steps, n = 12 its own 12. In 3-D
     (docs/model.md section 14) the linear collective inversion and the height cubic are the
     planar ones: the same closed form holds."""
     from scipy.integrate import solve_ivp
@@ -60,8 +61,9 @@ def test_after_the_horizon_the_actuator_is_on_the_state_the_inversion_assumes(x6
     fits = lambda k: np.all((without[0] + _exact_least_norm(m, k, p) >= p.coll_min)
                             & (without[0] + _exact_least_norm(m, k, p) <= p.coll_max))
     horizon = (n if not saturate else
-               next((k for k in range(n, 2 * n) if fits(k)), 2 * n))
-    assert horizon == {(2, True): 4, (5, True): 7, (12, True): 12, (2, False): 2}[n, saturate]
+               next((k for k in range(max(n, 2), 2 * n) if fits(k)), 2 * n))
+    assert horizon == {(1, True): 2, (2, True): 4, (5, True): 7, (12, True): 12,
+                       (2, False): 2}[n, saturate]
     assert np.all(c[horizon:] == 0.0) and np.all(np.abs(c[:horizon]) > 0)
     np.testing.assert_allclose(c[:horizon], _exact_least_norm(m, horizon, p), rtol=0,
                                atol=5e-5 * np.max(np.abs(c)))   # RK4 vs exact: 1.1e-5
@@ -136,3 +138,28 @@ def test_a_gains_file_records_it(tmp_path):
     write_gains_file(path, "feedback", je.default_gains("feedback"),
                      {"reference": "spacecraft", "catch_up": 5})
     assert load_gains_file(path)["options"]["catch_up"] == 5
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_monte_carlo_flies_it_as_simulate_does(x64, dims):
+    """`monte_carlo(..., catch_up=5)` passes it to every scenario: each one's max|e_z| equals
+    `simulate`'s of the same landing with catch_up=5 (no spreads, no gusts), and differs from
+    the run without it."""
+    from jaxemu.montecarlo import UNCERTAIN, UNCERTAIN_3D, ScenarioDist, ScenarioDist3D
+    import jax
+    nominal = {u: 0.0 for u in UNCERTAIN + (UNCERTAIN_3D if dims == 3 else ())}
+    dist = (ScenarioDist3D if dims == 3 else ScenarioDist)(z0=(-40.0, -15.0), tf=(3.0, 4.0),
+                                                           gust_w=0.0, gust_v=0.0, **nominal)
+    g = je.default_gains_3d("feedback") if dims == 3 else je.default_gains("feedback")
+    p, kw = je.paper_params(), dict(mode="feedback", reference="spacecraft", catch_up=5)
+    r = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **kw)
+    r0 = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **{**kw, "catch_up": 0})
+    assert r.info["catch_up"] == 5
+    for i in range(2):
+        inp = {k: float(r.inputs[k][i]) for k in ("z0", "phi0", "tf")}
+        tr = (je.landing_trajectory_3d(inp["z0"], inp["phi0"], float(r.inputs["pitch0"][i]),
+                                       inp["tf"]) if dims == 3
+              else je.landing_trajectory(inp["z0"], inp["phi0"], inp["tf"]))
+        e = je.tracking_errors(je.simulate(tr, g, p, n_steps=r.info["steps"], **kw))
+        assert float(r.metrics["max_ez"][i]) == pytest.approx(float(e.max_ez), rel=1e-12)
+        assert abs(float(r0.metrics["max_ez"][i]) - float(e.max_ez)) > 1e-4

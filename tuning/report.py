@@ -219,7 +219,9 @@ def learned_parts(cfg, gains: je.Gains, case: dict, params=None, options: dict |
     network and the same one without it (options' "learned" set to None). The spacecraft side
     is the same in both (it does not see the helicopter), so with reference="spacecraft" and
     no adaptation the network's correction is exactly the difference of the two reference
-    sticks; with adaptation the difference also holds the adaptation's own change."""
+    sticks; with adaptation the difference also holds the adaptation's own change, and with
+    the catch-up inside the stick limits the two runs may pick different catch-up horizons
+    (its first 2N steps then differ by more than the network)."""
     params = je.paper_params() if params is None else params
     opts = dict(cfg.options if options is None else options)
     sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})

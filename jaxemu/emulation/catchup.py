@@ -23,8 +23,7 @@ plant differs (Monte-Carlo spreads, an identified model), the catch-up aims at t
 Within the stick limits (with saturation on, the default): a short horizon asks for large
 sticks, and on tilted starts (the tilt asks for more thrust: a larger theta_req(0)) the N-step
 sticks leave the collective's limits, the clipped sequence misses, and the error grows instead
-(3-D, roll 0.6 and pitch -0.59 rad: 0.021 m with 5 clipped steps, 0.015 m with 6 inside the
-limits). So the horizon is the shortest of N, N + 1, ..., 2N whose sticks, added to the
+(measured in docs/3d.md "Tuning in 3-D"). So the horizon is the shortest of N, N + 1, ..., 2N whose sticks, added to the
 collective reference of step 0, stay inside the emulator's model's [coll_min, coll_max] (2N's
 when none does): the reference of the later steps is taken as step 0's (it moves little in
 2N steps), the law's feedback terms as zero (no error yet at the start).
@@ -107,11 +106,15 @@ def catch_up_sticks(m0, model: Params, dt: float, n: int):
 def catch_up_within(m0, base, model: Params, dt: float, n: int):
     """(2n,) corrections [rad]: those of the shortest horizon in n .. 2n whose sticks base +
     c_k stay in the model's [coll_min, coll_max], zero-padded (2n's when none does; module
-    docstring). `base`: the collective reference [rad] they are added to."""
+    docstring). `base`: the collective reference [rad] they are added to (the law's own terms,
+    e.g. the D d2z_s of Eq. 15, are not in it: ~2e-4 rad with tuned gains; the literal law
+    does not add its reference to the stick, so there the test is only nominal)."""
     c = _horizons(m0, model, dt, n, 2 * n)                         # (n + 1, 2n)
     valid = jnp.arange(2 * n)[None, :] < jnp.arange(n, 2 * n + 1)[:, None]
     s = base + c
     fits = jnp.all(~valid | ((s >= model.coll_min) & (s <= model.coll_max)), axis=1)
+    if n == 1:                           # one step only nears the target: 2 steps reach it
+        fits = fits & (jnp.arange(1, 3) >= 2)
     first = jnp.where(jnp.any(fits), jnp.argmax(fits), n)
     return c[first]
 

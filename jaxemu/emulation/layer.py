@@ -25,7 +25,8 @@ before the adaptation's correction and the law's D/D1 terms; its features
 `model` (before adaptation). None (the default) leaves the step as it was.
 
 catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
-over steps 0 .. N-1, the stick sequence that brings the collective actuator from its known
+over steps 0 .. N-1 (up to 2N-1 when it must stay inside the stick
+limits), the stick sequence that brings the collective actuator from its known
 start (theta_hover, at rest) onto the state the inversion assumes (either track: the attitude
 or the position inversion's theta_ref); it is added last, after the learned and the
 adaptation's corrections. 0 (the default) leaves the

@@ -24,7 +24,8 @@ a_y, a_r = -sin psi_s a_x + cos psi_s a_y, and
 in the plane: w = 0 is attitude tracking through the same path).
 
 catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
-over steps 0 .. N-1, the stick sequence that brings the collective actuator from its known
+over steps 0 .. N-1 (up to 2N-1 when it must stay inside the stick
+limits), the stick sequence that brings the collective actuator from its known
 start (theta_hover, at rest; section 14's helicopter starts as the planar one does) onto the
 state the collective inversion assumes (either track), as in the plane; the yaw
 feed-forward still cancels the torque of the reference's thrust. 0 (the default) leaves the
