@@ -108,7 +108,7 @@ MODULE_SECONDS = {
     "test_helicopter.py": 4, "test_spacecraft.py": 4, "test_trajectory.py": 1,
     "test_params.py": 1, "test_kinematics.py": 1, "test_cli_inputs.py": 1,
     "test_jsonio.py": 1, "test_integrate.py": 1, "test_stability3d.py": 1,
-    "test_reference3d.py": 1, "test_montecarlo3d.py": 90, "test_bound.py": 12, "test_catchup.py": 12,
+    "test_reference3d.py": 1, "test_montecarlo3d.py": 90, "test_bound.py": 12, "test_catchup.py": 100,
 }
 
 
