@@ -207,11 +207,16 @@ def plot_loss(history, path: str, title: str, stage_break: int | None = None,
 
 def plot_worst(cfg, gains: je.Gains, case: dict, path: str, params=None,
                options: dict | None = None) -> str:
-    params = je.paper_params() if params is None else params
-    opts = dict(cfg.options if options is None else options)
-    sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})
-    r = je.simulate(sc, gains, params, mode=cfg.mode, **opts)
+    sc, r = _fly(cfg, gains, case, params, options)
     return cfg.kind.plot(r, sc, case, cfg.mode, path)
+
+
+def _fly(cfg, gains: je.Gains, case: dict, params=None, options: dict | None = None, **over):
+    """(the scenario of `case`, its rollout) with the run's options (`over` replacing some)."""
+    params = je.paper_params() if params is None else params
+    opts = {**dict(cfg.options if options is None else options), **over}
+    sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})
+    return sc, je.simulate(sc, gains, params, mode=cfg.mode, **opts)
 
 
 def learned_parts(cfg, gains: je.Gains, case: dict, params=None, options: dict | None = None):
@@ -222,11 +227,9 @@ def learned_parts(cfg, gains: je.Gains, case: dict, params=None, options: dict |
     sticks; with adaptation the difference also holds the adaptation's own change, and with
     the catch-up inside the stick limits the two runs may pick different catch-up horizons
     (its first 2N steps then differ by more than the network)."""
-    params = je.paper_params() if params is None else params
     opts = dict(cfg.options if options is None else options)
-    sc = cfg.kind.from_columns({k: np.asarray(v) for k, v in case.items()})
-    r = je.simulate(sc, gains, params, mode=cfg.mode, **opts)
-    r0 = je.simulate(sc, gains, params, mode=cfg.mode, **{**opts, "learned": None})
+    _, r = _fly(cfg, gains, case, params, opts)
+    _, r0 = _fly(cfg, gains, case, params, opts, learned=None)
     a = lambda x: np.asarray(x, float)
     parts = {"t": a(r.t), "e_z": a(r.z_h) - a(r.z_s), "e_z_without": a(r0.z_h) - a(r0.z_s),
              "ref_label": "inversion's reference" + (" with the catch-up"

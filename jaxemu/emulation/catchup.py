@@ -109,14 +109,12 @@ def catch_up_within(m0, base, model: Params, dt: float, n: int):
     docstring). `base`: the collective reference [rad] they are added to (the law's own terms,
     e.g. the D d2z_s of Eq. 15, are not in it: ~2e-4 rad with tuned gains; the literal law
     does not add its reference to the stick, so there the test is only nominal)."""
-    c = _horizons(m0, model, dt, n, 2 * n)                         # (n + 1, 2n)
-    valid = jnp.arange(2 * n)[None, :] < jnp.arange(n, 2 * n + 1)[:, None]
+    lo = max(n, 2)                       # one step only nears the target: 2 steps reach it
+    c = _horizons(m0, model, dt, lo, 2 * n)                        # (2n - lo + 1, 2n)
+    valid = jnp.arange(2 * n)[None, :] < jnp.arange(lo, 2 * n + 1)[:, None]
     s = base + c
     fits = jnp.all(~valid | ((s >= model.coll_min) & (s <= model.coll_max)), axis=1)
-    if n == 1:                           # one step only nears the target: 2 steps reach it
-        fits = fits & (jnp.arange(1, 3) >= 2)
-    first = jnp.where(jnp.any(fits), jnp.argmax(fits), n)
-    return c[first]
+    return c[jnp.where(jnp.any(fits), jnp.argmax(fits), c.shape[0] - 1)]
 
 
 def catch_up_step(state: CatchUpState, theta_req, dtheta_req, base, model: Params, dt: float,
