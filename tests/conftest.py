@@ -68,6 +68,21 @@ def params():
     return je.paper_params()
 
 
+def hand_set_network(dims=2, seed=1, width=6, depth=2, last=0.0):
+    """A fresh network of the layer of `dims` (`LearnedFeedforward.for_dims`); `last` > 0 sets
+    its last layer to uniform(-last, last) draws (0: untrained, the last layer zero)."""
+    net = je.LearnedFeedforward.for_dims(dims, je.paper_params(), key=seed, width=width,
+                                         depth=depth)
+    if last:
+        import equinox as eqx
+        k1, k2 = jax.random.split(jax.random.PRNGKey(seed + 100))
+        d = net.layers[-1]
+        w = jax.random.uniform(k1, d.weight.shape, d.weight.dtype, -last, last)
+        b = jax.random.uniform(k2, d.bias.shape, d.bias.dtype, -last, last)
+        net = eqx.tree_at(lambda n: (n.layers[-1].weight, n.layers[-1].bias), net, (w, b))
+    return net
+
+
 def run_main(main, argv, capsys):
     """A command line's `main(argv)` run in this process: (exit code, stdout, stderr), the exit
     code also when argparse or the command exits with SystemExit."""
@@ -99,6 +114,7 @@ MODULE_SECONDS = {
     "test_tuning.py": 150, "test_identification.py": 150, "test_divert.py": 120,
     "test_campaign.py": 100, "test_tuning3d.py": 130, "test_golden.py": 95,
     "test_simulate.py": 110, "test_adaptation.py": 75, "test_learned.py": 70,
+    "test_learned3d.py": 60,
     "test_montecarlo.py": 50, "test_benchmarks.py": 60, "test_controller.py": 60,
     "test_stability.py": 55, "test_simulate3d.py": 50, "test_divert3d.py": 45,
     "test_cli.py": 45, "test_metrics.py": 35, "test_laws.py": 30, "test_linsolve.py": 25,

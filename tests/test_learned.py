@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxemu as je
+from conftest import hand_set_network
 from jaxemu.emulation.learned import PLANAR_FEATURES, planar_scales
 from jaxemu.engine import simulation
 
@@ -21,14 +22,7 @@ TRAJ = dict(z0=-10.0, phi0=0.3, tf=2.0)     # no stick saturates (smooth loss)
 
 def _net(seed=1, width=6, depth=2, last=0.0):
     """A planar network; `last` > 0 sets its last layer to uniform(-last, last) draws."""
-    net = je.LearnedFeedforward.planar(je.paper_params(), key=seed, width=width, depth=depth)
-    if last:
-        k1, k2 = jax.random.split(jax.random.PRNGKey(seed + 100))
-        d = net.layers[-1]
-        w = jax.random.uniform(k1, d.weight.shape, d.weight.dtype, -last, last)
-        b = jax.random.uniform(k2, d.bias.shape, d.bias.dtype, -last, last)
-        net = eqx.tree_at(lambda n: (n.layers[-1].weight, n.layers[-1].bias), net, (w, b))
-    return net
+    return hand_set_network(2, seed, width, depth, last)
 
 
 def _leaves_equal(a, b):
@@ -115,7 +109,8 @@ BAD = [
     (_set(("weights", 0, 2, 3), float("nan")), r"weights\[0\] must be finite"),
     (_set(("biases", 2, 1), float("inf")), r"biases\[2\] must be finite"),
     (_set(("activation",), "sigmoidal"), "unknown activation 'sigmoidal'"),
-    (_set(("features",), "3d"), "a network for the '3d' features"),
+    (_set(("features",), "3d"), r"a network for the 3-D layer \('3d' features"),
+    (_set(("features",), "spherical"), r"a network for an unknown layer \('spherical'"),
     (_set(("in_scale", 0), -1.0), "in_scale must be a non-empty list of finite numbers > 0"),
     (_set(("kind",), "rnn"), "kind must be 'mlp'"),
     (lambda d: d.pop("biases"), r"missing \['biases'\]"),
@@ -154,12 +149,12 @@ def test_bad_network_objects_and_files_are_refused(tmp_path):
         je.simulate(traj, g, p, learned=[1.0, 2.0])
     with pytest.raises(ValueError, match=r"learned: a network for 16 features"):
         je.monte_carlo(jax.random.PRNGKey(0), 2, je.default_gains("feedback"),
-                       learned=_bad(BAD[9][0]))
+                       learned=_bad(next(m for m, pat in BAD if "16 features" in pat)))
     with pytest.raises(ValueError, match="width must be an integer >= 1"):
         je.LearnedFeedforward.planar(width=0)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps({"mode": "paper", "gains": dict(zip(je.Gains._fields, g)),
-                                "options": {"learned": _bad(BAD[3][0])}}))
+                                "options": {"learned": _bad(next(m for m, pat in BAD if "activation" in pat))}}))
     with pytest.raises(GainsFileError, match="unknown activation"):
         load_gains_file(str(path))
 

@@ -142,7 +142,7 @@ def _identified():
     (dict(drift=je.DriftRanges()), "drift= .* is planar only"),
     (dict(spread="identified"), "spread= .* is planar only"),
     (dict(adapt="disturbance"), "adapt='disturbance' is not available in 3-D"),
-    (dict(learned={"layers": []}), "learned= is planar only"),
+    (dict(learned="planar"), r"a network for the planar layer .* given to a 3-D scenario"),
     (dict(dist=SHORT),
      r"3-D gains need dist=jaxemu.ScenarioDist3D .*ScenarioDist3D\.from_planar\(dist\)"),
     (dict(gains=G), "a ScenarioDist3D needs jaxemu.Gains3D"),
@@ -165,6 +165,8 @@ def test_refusals_before_compiling(kw, match, monkeypatch):
     kw = {"n": 8, "gains": G3, "dist": SHORT3, **kw}
     if kw.get("spread") == "identified":
         kw["spread"] = _identified()
+    if kw.get("learned") == "planar":
+        kw["learned"] = je.LearnedFeedforward.planar(je.paper_params())
     with pytest.raises(ValueError, match=match):
         monte_carlo(jax.random.PRNGKey(0), **kw)
 

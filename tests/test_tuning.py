@@ -514,6 +514,6 @@ def test_evaluate_cases_makes_simulates_eager_checks_before_its_jit():
     net = je.LearnedFeedforward.planar(je.paper_params(), key=0)      # untrained: still refused
     cases3 = je.landing_trajectory_3d(np.array([-20.0]), np.array([0.1]), np.array([0.1]),
                                       np.array([2.0]))
-    with pytest.raises(NotImplementedError, match="planar only"):
+    with pytest.raises(ValueError, match="a network for the planar layer .* a 3-D scenario"):
         evaluate_cases(je.default_gains_3d("feedback"), cases3, mode="feedback",
                        options={"learned": net})

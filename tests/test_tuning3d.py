@@ -51,7 +51,6 @@ def test_config_round_trip_and_refusals():
     assert TuneConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     assert "dims" not in TuneConfig(mode="feedback").to_dict()     # planar files unchanged
     for kw, match in ((dict(robust="mean", spread="identified"), "--spread identified"),
-                      (dict(learned="mlp"), "--learned"),
                       (dict(protocol="paper", steps=4), "protocol 'paper'"),
                       (dict(options={"adapt": "disturbance"}), "--adapt"),
                       (dict(dims=4), "dims must be 2 or 3")):
@@ -239,13 +238,16 @@ DIVERT_RANGES = DivertRanges3D(z0=(-12.0, -6.0), tf=(4.0, 4.0), distance=(0.0, 6
 DIVERT_ARGV = ["--dims", "3", "--scenario", "divert", "--mode", "feedback", "--reference",
                "spacecraft", "--inversion", "coupled", "--track", "position", "--z0", "-12",
                "-6", "--tf", "4", "4", "--distance", "0", "6", "--steps", "3", "--batch", "2",
-               "--lr", "0.001", "--no-progress"]
+               "--lr", "0.001", "--no-progress", "--learned", "mlp", "--learned-width", "4",
+               "--learned-depth", "1", "--learned-lr", "0.01"]
 
 
 @pytest.fixture(scope="module")
 def tuned_divert(tmp_path_factory):
-    """One 3-step `tune --dims 3 --scenario divert` on 4 s diverts, in this process, with its
-    report (the 324 held-out diverts, margins, the worst case's PNG): the costliest fixture
+    """One 3-step `tune --dims 3 --scenario divert --learned mlp` (a 34-4-4 network of the
+    3-D layer trained with the gains) on 4 s diverts, in this process, with its report (the
+    324 held-out diverts, margins, the worst case's PNG and the learned correction's): the
+    costliest fixture
     here (~100 s on the 2-core machine, two gradient compiles); the tests after it reuse its
     compiled programs."""
     from tuning.tune import main
@@ -280,8 +282,13 @@ def test_tune_on_3d_diverts_writes_a_3d_divert_file_with_its_report(tuned_divert
     w = ev["worst_heldout"]
     assert set(w) == {"z0", "tf", "x1", "y1", "t_div", "phi0", "pitch0"} and w["tf"] == 4.0
     assert set(raw["margins"]["tuned"]["hover"]) == {"height", "roll", "pitch", "yaw"}
-    png = tuned_divert.with_name("d3_worst.png")
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
+    for name in ("d3_worst.png", "d3_learned.png"):
+        png = tuned_divert.with_name(name)
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
+    # the network: the 3-D layer's, trained (its last layer moved off zero), and flown
+    net = je.LearnedFeedforward.from_json(gf["options"]["learned"])
+    assert net.features == "3d" and net.sizes == (34, 4, 4)
+    assert np.any(np.asarray(net.layers[-1].weight) != 0)
 
 
 def test_evaluate_3d_divert_scenarios_agrees_with_simulate(tuned_divert, tmp_path, capsys):

@@ -150,7 +150,6 @@ class TuneConfig:
         lacking = {"protocol 'paper' (its trial 1 is planar)": self.protocol != "joint",
                    "--spread identified (its covariance holds planar constants only)":
                        self.robust is not None and self.spread == "identified",
-                   "--learned": self.learned is not None,
                    "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none"}
         for what, given in lacking.items():
             if given:

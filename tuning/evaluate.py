@@ -27,8 +27,8 @@ import jax
 import numpy as np
 
 import jaxemu as je
-from jaxemu.engine.scenario import scenario_type
-from jaxemu.engine.simulation import check_learned_dims, checked_learned
+from jaxemu.engine.scenario import scenario_dims, scenario_type
+from jaxemu.engine.simulation import checked_learned
 from jaxemu.scenarios.divert import read_scenarios
 from jaxemu.io.gainsfile import read_gains_file
 from jaxemu.core.jsonio import check_output_paths, write_all
@@ -73,12 +73,12 @@ def _split(options: dict, gains, cases):
     compiled program serves every gains set, constants, numeric option and network of the
     same structure (the tuner's report evaluates its start and tuned gains with one). The
     eager checks `simulate` makes on concrete values run here, before the jit: finite gains,
-    a network planar only."""
+    a network of the cases' dimension."""
     check_finite(gains, "gains")
     opts = _opts(options)
     learned = opts.pop("learned", None)
-    check_learned_dims(cases, learned)
-    learned = checked_learned(learned, elide=True)      # as simulate: an untrained one dropped
+    # as simulate: an untrained one dropped, another dimension's refused
+    learned = checked_learned(learned, elide=True, dims=scenario_dims(cases))
     o = Options.make(**opts)
     static = tuple((k, getattr(o, k)) for k in STATIC_OPTIONS)
     return static, {k: getattr(o, k) for k in NUMERIC_OPTIONS}, learned

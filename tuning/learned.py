@@ -33,16 +33,17 @@ def check_learned_config(cfg) -> None:
 
 
 def start_network(cfg, params=None):
-    """The untrained network of `cfg` (None without --learned): planar features and scales of
-    the emulator's model `params` (default cfg.params()), hidden weights drawn from
-    fold_in(PRNGKey(seed), 1), the last layer zero (it starts as no network at all)."""
+    """The untrained network of `cfg` (None without --learned): the features and scales of
+    the layer of cfg.dims (planar, or the 3-D layer's) on the emulator's model `params`
+    (default cfg.params()), hidden weights drawn from fold_in(PRNGKey(seed), 1), the last
+    layer zero (it starts as no network at all)."""
     if cfg.learned is None:
         return None
     import jax
     params = cfg.params() if params is None else params
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
-    return je.LearnedFeedforward.planar(params, key=key, width=cfg.learned_width,
-                                        depth=cfg.learned_depth)
+    return je.LearnedFeedforward.for_dims(cfg.dims, params, key=key, width=cfg.learned_width,
+                                          depth=cfg.learned_depth)
 
 
 def split_learned(numeric: dict):

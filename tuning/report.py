@@ -226,7 +226,8 @@ def learned_parts(cfg, gains: je.Gains, case: dict, params=None, options: dict |
     no adaptation the network's correction is exactly the difference of the two reference
     sticks; with adaptation the difference also holds the adaptation's own change, and with
     the catch-up inside the stick limits the two runs may pick different catch-up horizons
-    (its first 2N steps then differ by more than the network)."""
+    (its first 2N steps then differ by more than the network). A 3-D case gives all four
+    sticks."""
     opts = dict(cfg.options if options is None else options)
     _, r = _fly(cfg, gains, case, params, opts)
     _, r0 = _fly(cfg, gains, case, params, opts, learned=None)
@@ -234,7 +235,7 @@ def learned_parts(cfg, gains: je.Gains, case: dict, params=None, options: dict |
     parts = {"t": a(r.t), "e_z": a(r.z_h) - a(r.z_s), "e_z_without": a(r0.z_h) - a(r0.z_s),
              "ref_label": "inversion's reference" + (" with the catch-up"
                                                      if opts.get("catch_up") else "")}
-    for key in ("coll", "roll"):
+    for key in ("coll", "roll") + (("pitch", "yaw") if hasattr(r, "delta_pitch") else ()):
         ref, ref0 = a(getattr(r, f"delta_{key}ref")), a(getattr(r0, f"delta_{key}ref"))
         parts[key] = {"ref": ref0, "learned": ref - ref0, "law": a(getattr(r, f"delta_{key}")) - ref}
     return parts

@@ -9,8 +9,8 @@ A gains file's mode and options (`simulate` keywords, a learned feed-forward's "
 among them) are honoured. A 3-D gains file ("dims": 3, docs/3d.md) runs 3-D landings of
 `ScenarioDist3D` (the preset's ranges and spreads, pitch0 and the 3-D constants' spreads
 added), reported with the 3-D metric names; what is planar only there (--scenario divert,
---drift, --spread identified, --adapt other than none, a learned feed-forward) is refused
-with the flag named. Bad arguments exit 2 and
+--drift, --spread identified, --adapt other than none) is refused with the flag named; a
+learned feed-forward there is the 3-D layer's. Bad arguments exit 2 and
 write nothing. With --campaign, the run is split into chunk files of --chunk scenarios in
 DIR (`jaxemu.montecarlo.campaign`): a rerun computes only the missing ones, and several
 processes (jax.distributed) share them; process 0 prints and writes the summary.
@@ -167,7 +167,7 @@ def _inputs(a) -> dict:
     if a.adapt is not None:
         opts["adapt"] = a.adapt
         from ..io.gainsfile import check_file_options
-        check_file_options(opts)
+        check_file_options(opts, 3 if three else 2)
     divert = None
     if a.scenario == "divert":
         from ..scenarios.divert import DivertRanges
@@ -188,9 +188,8 @@ def _refuse_planar_only(a, opts: dict) -> None:
         if given:
             raise ValueError(f"{flag} is planar only: Monte-Carlo of a 3-D gains file "
                              f"({a.gains}) does not have it (docs/3d.md)")
-    if opts.get("adapt", "none") != "none" or opts.get("learned") is not None:
-        what = "adapt" if opts.get("adapt", "none") != "none" else "learned"
-        raise ValueError(f"the gains file {a.gains} has option {what!r}, planar only: a 3-D "
+    if opts.get("adapt", "none") != "none":
+        raise ValueError(f"the gains file {a.gains} has option 'adapt', planar only: a 3-D "
                          "Monte-Carlo does not have it (docs/3d.md)")
 
 

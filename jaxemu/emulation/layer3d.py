@@ -23,6 +23,12 @@ a_y, a_r = -sin psi_s a_x + cos psi_s a_y, and
 (positive roll tilts the thrust toward +y, positive pitch toward -x; w the track weight, as
 in the plane: w = 0 is attitude tracking through the same path).
 
+learned (beyond the paper, section 15; `jaxemu.emulation.learned3d`): a `LearnedFeedforward`
+built for this layer (`LearnedFeedforward.spatial`, tag "3d") adds out_scale * mlp(features /
+in_scale) to the four reference sticks after the inversion (either track) and before the
+catch-up and the law's D terms; its features (`learned3d.spatial_features`) are the
+spacecraft side's only, with the reference sticks as inverted. None (the default): none.
+
 catch_up (beyond the paper, docs/model.md section 16.3; `jaxemu.emulation.catchup`): N > 0 adds,
 over steps 0 .. N-1 (up to 2N-1 when it must stay inside the stick
 limits), the stick sequence that brings the collective actuator from its known
@@ -78,13 +84,16 @@ class EmulationLayer3D:
     `desired` trajectory it inverts with `reference="desired"` (a `HeldTrajectory3D`; None
     for "spacecraft"), the position-tracking weight and `lateral` gains (track="position"),
     the `inversion`, `reference`, `track`, stick `saturate`, the step `dt` [s] and the
-    collective `catch_up` [steps] (0: none)."""
+    collective `catch_up` [steps] (0: none), the `learned` feed-forward (a 3-D
+    `LearnedFeedforward`; None: none; with it `desired` is the scenario's desired trajectory
+    if it has one: a feature)."""
 
     law: Any
     model: Params
     desired: Any = None
     track_weight: Any = 1.0
     lateral: LateralGains = DEFAULT_LATERAL
+    learned: Any = None
     inversion: str = static("linear")
     reference: str = static("desired")
     track: str = static("attitude")
@@ -102,6 +111,10 @@ class EmulationLayer3D:
         validate_params(self.model, "model")
         if self.reference == "desired" and self.desired is None:
             raise ValueError('reference="desired" needs a desired trajectory to invert')
+        if self.learned is not None:            # equinox only when a network is used
+            from .learned import check_learned
+            from .learned3d import SPATIAL_LEARNED
+            check_learned(self.learned, **SPATIAL_LEARNED)
         if self.track == "position" and (self.reference != "spacecraft"
                                          or not law_closes_loop(self.law)):
             raise ValueError('track="position" inverts the spacecraft\'s simulated motion and '
@@ -143,6 +156,15 @@ class EmulationLayer3D:
         targets = (phi_t + w * (-s * a_x + c * a_y), theta_t - w * (c * a_x + s * a_y))
         return tuple(refs), (s_x, s_y), targets
 
+    def learned_sticks(self, state: LayerState3D, inp: LayerInput3D, refs) -> tuple:
+        """The four reference sticks `refs` plus the learned correction (section 15) on the
+        3-D features (`learned3d.spatial_features`)."""
+        from .learned3d import spatial_features
+        feats = spatial_features(inp.t, inp.x_s, inp.thrust, refs, state.roll, state.pitch,
+                                 state.yaw, self.desired)
+        corr = self.learned(feats)
+        return tuple(r + corr[..., i] for i, r in enumerate(refs))
+
     def step(self, state: LayerState3D, inp: LayerInput3D, params: Params):
         f1, f2, f3, f4, n = inp.thrust
         d2z = spacecraft3d_acceleration_z(inp.x_s, inp.thrust, params)
@@ -152,6 +174,8 @@ class EmulationLayer3D:
         else:
             th, dth, d2th, rest = self.reference_theta(inp)
         coll_ref = actuator_inverse(th, dth, d2th, self.model)
+        if self.learned is not None:
+            coll_ref, *rest = self.learned_sticks(state, inp, (coll_ref, *rest))
         if self.catch_up:
             c, catch = catch_up_step(catch, th, dth, coll_ref, self.model, self.dt,
                                      self.catch_up, self.saturate)

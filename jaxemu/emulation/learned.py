@@ -10,8 +10,9 @@ feedback loops and their margins stay the PID's.
 
 `LearnedFeedforward` itself is generic: one flat feature vector in (`n_in`), one correction per
 channel out (`n_out`), fixed scales. The emulation layer supplies the features: the planar layer
-`planar_features` (`PLANAR_FEATURES`, scales `planar_scales`); a 3-D layer supplies its own
-vector, scales and `features` tag and uses the same class.
+`planar_features` (`PLANAR_FEATURES`, scales `planar_scales`), the 3-D layer
+`learned3d.spatial_features` (`SPATIAL_FEATURES`, `spatial_scales`, tag "3d"); `layer_learned`
+checks a network against the layer of a dimension.
 
 Import this module where a network is used, not at the top of a module that `import jaxemu`
 loads: equinox (through jaxtyping) imports unittest and argparse, which `import jaxemu` must
@@ -32,9 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .learned3d import SPATIAL_LEARNED, heave_scales, spatial_scales
+
 __all__ = ["LearnedFeedforward", "Dense", "ACTIVATIONS", "PLANAR_FEATURES", "PLANAR_CHANNELS",
            "planar_scales", "planar_features", "as_learned", "check_learned",
-           "describe_options", "elide_untrained", "PLANAR_LEARNED", "planar_learned"]
+           "describe_options", "elide_untrained", "PLANAR_LEARNED", "planar_learned",
+           "LAYER_LEARNED", "layer_learned"]
 
 #: Hidden-layer activations by name (the JSON form records the name).
 ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "softplus": jax.nn.softplus,
@@ -47,6 +51,8 @@ PLANAR_FEATURES = ("t", "h_s", "w_s", "phi_s", "p_s", "y_s", "v_y_s", "f1", "f2"
 PLANAR_CHANNELS = ("coll", "roll")
 #: What the planar layer supplies a network (`LearnedFeedforward.check`).
 PLANAR_LEARNED = dict(n_in=len(PLANAR_FEATURES), n_out=len(PLANAR_CHANNELS), features="planar")
+#: What each dimension's layer supplies, by dims.
+LAYER_LEARNED = {2: PLANAR_LEARNED, 3: SPATIAL_LEARNED}
 
 _JSON_KEYS = ("kind", "features", "sizes", "activation", "in_scale", "out_scale", "weights",
               "biases")
@@ -76,7 +82,9 @@ class LearnedFeedforward(eqx.Module):
     `features` (the tag of the feature vector it was built for, e.g. "planar").
 
     Build it with `LearnedFeedforward.planar(model)` (the planar layer's features and scales),
-    `LearnedFeedforward.create(key, in_scale, out_scale, ...)` (any feature vector), or
+    `LearnedFeedforward.spatial(model)` (the 3-D layer's, `learned3d`), `for_dims(dims,
+    model)` (either), `LearnedFeedforward.create(key, in_scale, out_scale, ...)` (any feature
+    vector), or
     `LearnedFeedforward.from_json(d)`; `to_json()` is the gains file's form."""
     layers: tuple
     in_scale: tuple = eqx.field(static=True, converter=_floats)
@@ -122,6 +130,25 @@ class LearnedFeedforward(eqx.Module):
         i, o = planar_scales(model)
         return cls.create(key, i, o, width=width, depth=depth, activation=activation,
                           features="planar")
+
+    @classmethod
+    def spatial(cls, model=None, *, key=0, width: int = 32, depth: int = 2,
+                activation: str = "tanh") -> "LearnedFeedforward":
+        """A fresh network for the 3-D emulation layer (docs/model.md section 14), its scales
+        from `model` (default `paper_params()`): `learned3d.spatial_scales`, tag "3d"."""
+        if model is None:
+            from ..core.params import paper_params
+            model = paper_params()
+        i, o = spatial_scales(model)
+        return cls.create(key, i, o, width=width, depth=depth, activation=activation,
+                          features="3d")
+
+    @classmethod
+    def for_dims(cls, dims: int, model=None, **kw) -> "LearnedFeedforward":
+        """`planar(model, **kw)` for dims 2, `spatial(model, **kw)` for dims 3."""
+        if dims not in LAYER_LEARNED:
+            raise ValueError(f"dims must be 2 or 3, got {dims!r}")
+        return (cls.planar if dims == 2 else cls.spatial)(model, **kw)
 
     @property
     def sizes(self) -> tuple:
@@ -278,9 +305,29 @@ def as_learned(learned, *, n_in=None, n_out=None, features=None, name="learned")
 
 
 def planar_learned(learned, elide: bool = False):
-    """`as_learned` for the planar layer; with `elide`, an untrained network is dropped
-    (`elide_untrained`)."""
-    net = as_learned(learned, **PLANAR_LEARNED)
+    """`layer_learned(learned, 2, elide)`: the planar layer's network."""
+    return layer_learned(learned, 2, elide)
+
+
+def layer_learned(learned, dims: int, elide: bool = False):
+    """`as_learned` for the emulation layer of `dims` (2: planar, 3: section 14): a network
+    built for the other layer is refused, naming both (ValueError); with `elide`, an
+    untrained one is dropped (`elide_untrained`)."""
+    if dims not in LAYER_LEARNED:
+        raise ValueError(f"dims must be 2 or 3, got {dims!r}")
+    if learned is None:
+        return None
+    net = as_learned(learned)
+    need = LAYER_LEARNED[dims]
+    if net.features != need["features"]:
+        word = {2: "planar", 3: "3-D"}
+        other = {v["features"]: k for k, v in LAYER_LEARNED.items()}.get(net.features)
+        made = f"the {word[other]} layer" if other else "an unknown layer"
+        raise ValueError(f"learned: a network for {made} ({net.features!r} features, sizes "
+                         f"{list(net.sizes)}) is given to a {word[dims]} scenario, whose layer "
+                         f"supplies the {need['features']!r} features "
+                         f"({need['n_in']} in, {need['n_out']} channels)")
+    net = net.check(**need)
     return elide_untrained(net) if elide else net
 
 
@@ -313,12 +360,8 @@ def planar_scales(model) -> tuple:
       the roll rate change times T and the roll change, in rad);
       out: coll (coll_max - coll_min) / 2 [rad], roll (roll_max - roll_min) / 2 [rad] (half
       the stick ranges: a network output of 1 moves a stick by half its range)."""
-    zw, g = abs(float(model.z_w)), float(model.g_h)
-    if not (zw > 0 and g > 0):
-        raise ValueError(f"the learned feed-forward's scales need model.z_w != 0 and g_h > 0, "
-                         f"got z_w = {model.z_w!r}, g_h = {model.g_h!r}")
-    T, V = 1.0 / zw, g / zw
-    L, F = V * T, float(model.m_s) * float(model.g_s) / 2.0
+    T, V, L = heave_scales(model)
+    F = float(model.m_s) * float(model.g_s) / 2.0
     inertia = float(model.ixx_s) / float(model.arm)
     ins = (T, L, V, 1.0, 1.0 / T, L, V, F, F, float(model.theta_hover), float(model.roll_max),
            inertia / T, inertia, L, V, 1.0, 1.0 / T)

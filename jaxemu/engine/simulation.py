@@ -32,8 +32,7 @@ from .scenario import scenario_dims, scenario_type, simulator_for
 
 __all__ = ["simulate", "streaming_errors", "tracking_errors", "n_steps_for", "landing_loop",
            "Rollout", "TrackingErrors", "StreamedErrors", "check_disturbance", "simulate_options",
-           "run_steps", "run_batched", "checked_learned", "check_learned_dims",
-           "LEARNED_PLANAR_ONLY"]
+           "run_steps", "run_batched", "checked_learned"]
 
 #: The metrics-only result (the name of `streaming_errors`' result before the engine).
 StreamedErrors = TrackingErrors
@@ -69,14 +68,14 @@ def landing_loop(traj, law, params: Params, options: Options = Options(), *,
                       plants=PlanarPair(Spacecraft(dt), Helicopter(dt)), dt=dt)
 
 
-def checked_learned(learned, elide: bool = False):
-    """None, or the checked planar network of a `LearnedFeedforward` or its JSON dict
-    (`jaxemu.emulation.learned.planar_learned`, imported only then: equinox loads when a
-    network is used)."""
+def checked_learned(learned, elide: bool = False, dims: int = 2):
+    """None, or the checked network of a `LearnedFeedforward` or its JSON dict for the layer of
+    `dims` (`jaxemu.emulation.learned.layer_learned`, imported only then: equinox loads when a
+    network is used); ValueError for a network of the other dimension's layer."""
     if learned is None:
         return None
-    from ..emulation.learned import planar_learned
-    return planar_learned(learned, elide)
+    from ..emulation.learned import layer_learned
+    return layer_learned(learned, dims, elide)
 
 
 def _simulate_one(traj, law, params, model, controller, disturbance, key, options, learned,
@@ -126,17 +125,6 @@ def run_steps(traj, n_steps, dt: float) -> int:
     return n
 
 
-#: Why a learned feed-forward is refused in 3-D (docs/learned.md).
-LEARNED_PLANAR_ONLY = "learned= is planar only so far (3-D: docs/learned.md)"
-
-
-def check_learned_dims(scenario, learned):
-    """Refuse a learned feed-forward (any, trained or not) with a scenario of other plants than
-    the planar ones (docs/model.md section 15: planar only so far)."""
-    if learned is not None and scenario_dims(scenario) != 2:
-        raise NotImplementedError(LEARNED_PLANAR_ONLY)
-
-
 def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTIONS["dt"],
              mode: str = "paper", saturate: bool = OPTIONS["saturate"],
              inversion: str = OPTIONS["inversion"], controller=None,
@@ -183,25 +171,26 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
       learned: a learned feed-forward on the reference sticks (docs/model.md section 15,
         docs/learned.md): a `jaxemu.LearnedFeedforward` or its JSON dict (a gains file's
         options["learned"]); None: none. An untrained one (last layer exactly zero, a
-        concrete network) is dropped before compiling (`learned.elide_untrained`).
-        Planar only: a 3-D scenario with one is refused.
+        concrete network) is dropped before compiling (`learned.elide_untrained`). A 3-D
+        scenario takes a network built for the 3-D layer (`LearnedFeedforward.spatial`), a
+        planar one the planar kind; the other is refused before compiling.
       catch_up: steps N of the collective catch-up (beyond the model contract, docs/model.md
         section 16.3, `jaxemu.emulation.catchup`): the first N collective references add the
         least-norm sticks that bring the actuator from its known start (theta_hover, at rest)
-        onto the state the inversion assumes; 0 (default): none. track="attitude", planar.
+        onto the state the inversion assumes; 0 (default): none. Both tracks, planar and 3-D.
     Returns the observer's result; `status` and `first_failure` report a failed rollout.
     A 3-D scenario (`Trajectory3D`, docs/model.md section 14) takes `Gains3D` and returns a
     `Rollout3D` (`jaxemu.engine.simulation3d`).
     """
     dims = scenario_dims(traj)
-    check_learned_dims(traj, learned)
     if dims != 2:
         return simulator_for(dims)(
             traj, gains, params, dt=dt, mode=mode, saturate=saturate, inversion=inversion,
             controller=controller, model=model, n_steps=n_steps, checkpoint=checkpoint,
             reference=reference, track=track, track_weight=track_weight,
             lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains,
-            disturbance=disturbance, key=key, observer=observer, catch_up=catch_up)
+            disturbance=disturbance, key=key, observer=observer, catch_up=catch_up,
+            learned=learned)
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
                                reference=reference, track=track, track_weight=track_weight,
                                lateral_gains=lateral_gains, adapt=adapt,

@@ -28,7 +28,8 @@ from .loop import rollout
 from .loop3d import SpatialLoop
 from .observers3d import observer_3d
 from .scenario import register_simulator, scenario_type
-from .simulation import check_run_inputs, run_batched, run_steps, simulate_options
+from .simulation import (check_run_inputs, checked_learned, run_batched, run_steps,
+                         simulate_options)
 
 __all__ = ["simulate_3d", "landing_loop_3d", "check_3d"]
 
@@ -37,15 +38,17 @@ _PLANAR_ONLY = {"adapt": "none"}
 
 def landing_loop_3d(traj, law, params: Params, options: Options = Options(), *,
                     model: Params | None = None, controller=None, disturbance=None,
-                    dh0=0.0, dphi0=0.0) -> SpatialLoop:
-    """The `SpatialLoop` of one 3-D scenario (traceable; no checks)."""
+                    dh0=0.0, dphi0=0.0, learned=None) -> SpatialLoop:
+    """The `SpatialLoop` of one 3-D scenario (traceable; no checks); `learned`: a checked 3-D
+    `LearnedFeedforward` or None."""
     model = params if model is None else model
     parts = scenario_type(traj).parts(traj, params, options.dt)
-    layer = EmulationLayer3D(law, model,
-                             parts.desired if options.reference == "desired" else None,
+    keep = options.reference == "desired" or learned is not None    # learned: a feature
+    layer = EmulationLayer3D(law, model, parts.desired if keep else None,
                              track_weight=options.track_weight, lateral=options.lateral_gains,
-                             inversion=options.inversion, reference=options.reference,
-                             track=options.track, saturate=options.saturate, dt=options.dt,
+                             learned=learned, inversion=options.inversion,
+                             reference=options.reference, track=options.track,
+                             saturate=options.saturate, dt=options.dt,
                              catch_up=options.catch_up)
     ctrl = parts.controller if controller is None else controller
     return SpatialLoop(ctrl, layer, parts.x_s0, parts.n_own, desired=parts.desired,
@@ -55,10 +58,10 @@ def landing_loop_3d(traj, law, params: Params, options: Options = Options(), *,
                        dt=options.dt)
 
 
-def _simulate_one(traj, law, params, model, controller, disturbance, key, options, *, n,
-                  observer, checkpoint):
+def _simulate_one(traj, law, params, model, controller, disturbance, key, options, learned,
+                  *, n, observer, checkpoint):
     loop = landing_loop_3d(traj, law, params, options, model=model, controller=controller,
-                           disturbance=disturbance)
+                           disturbance=disturbance, learned=learned)
     return rollout(loop, params, n, key=key, observer=observer, checkpoint=checkpoint)
 
 
@@ -105,7 +108,7 @@ def _check_law_outputs(law, state, loop):
 
 def simulate_3d(traj, gains, params: Params, *, dt, mode, saturate, inversion, controller,
                 model, n_steps, checkpoint, reference, track, track_weight, lateral_gains,
-                adapt, adapt_gains, disturbance, key, observer, catch_up=0):
+                adapt, adapt_gains, disturbance, key, observer, catch_up=0, learned=None):
     """`jaxemu.simulate` on a 3-D scenario (its keywords; see its docstring): returns a
     `Rollout3D` (or `TrackingErrors3D` with `observer=SaveMetrics()`)."""
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
@@ -117,9 +120,10 @@ def simulate_3d(traj, gains, params: Params, *, dt, mode, saturate, inversion, c
                                                            checkpoint, model, disturbance, key)
     observer = observer_3d(observer, options.dt)
     check_3d(traj, law, params, options, controller)
+    learned = checked_learned(learned, elide=True, dims=3)
     n_steps = run_steps(traj, n_steps, options.dt)
     run = lambda tr, k: _simulate_jit(tr, law, params, model, controller, disturbance, k,
-                                      options, n=n_steps, observer=observer,
+                                      options, learned, n=n_steps, observer=observer,
                                       checkpoint=checkpoint)
     return run_batched(run, traj, key)
 

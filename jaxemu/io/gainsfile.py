@@ -65,16 +65,17 @@ def decode_tree(enc: dict, template):
     return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
-def check_file_options(options: dict) -> dict:
+def check_file_options(options: dict, dims: int = 2) -> dict:
     """A gains file's options checked: the `OPTIONS` keywords (`check_options`) and
-    "learned" (a `LearnedFeedforward` or its JSON form, for the planar layer). Returns the
-    options in their JSON form (learned as its JSON dict)."""
+    "learned" (a `LearnedFeedforward` or its JSON form, for the layer of `dims`: a network
+    of the other dimension's layer is refused). Returns the options in their JSON form
+    (learned as its JSON dict)."""
     options = dict(options)
     learned = options.pop("learned", None)
     check_options(options)
     if learned is not None:
-        from ..emulation.learned import planar_learned
-        options["learned"] = planar_learned(learned).to_json()
+        from ..emulation.learned import layer_learned
+        options["learned"] = layer_learned(learned, dims).to_json()
     return options
 
 
@@ -83,7 +84,7 @@ def gains_payload(mode: str, gains: Gains, options: dict, **extra) -> dict:
     `Gains3D`), the simulate options, extras."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    options = check_file_options(options)
+    options = check_file_options(options, 3 if isinstance(gains, Gains3D) else 2)
     clash = sorted(set(extra) & {"schema_version", "mode", "gains", "options", "dims"})
     if clash:
         raise ValueError(f"extra keys {clash} would overwrite the gains file's own")
@@ -144,7 +145,7 @@ def load_gains_file(path: str) -> dict:
     if not isinstance(options, dict):
         raise GainsFileError(f"gains file {path!r}: options must be an object")
     try:
-        check_file_options(options)
+        check_file_options(options, dims)
     except (ValueError, TypeError) as e:
         raise GainsFileError(f"gains file {path!r}: {e}") from None
     return {**payload, "gains": cls(*vals), "options": options, "dims": dims,

@@ -336,12 +336,16 @@ def plot_learned(parts: dict, path: str, title: str = "") -> str:
     per stick, the inversion's reference, the network's correction and the stick law's part
     (the applied stick minus the reference it was given), over the first 3 s and the whole
     flight; the height error with and without the network. `parts`: t (n + 1), and for "coll"
-    and "roll" the (n,) arrays "ref", "learned", "law"; "e_z" and "e_z_without" (n + 1);
-    optionally "ref_label"."""
+    and "roll" (and, from a 3-D rollout, "pitch" and "yaw") the (n,) arrays "ref", "learned",
+    "law"; "e_z" and "e_z_without" (n + 1); optionally "ref_label"."""
     plt = pyplot()
     t = np.asarray(parts["t"])
-    fig, ax = plt.subplots(3, 2, figsize=(12, 9))
-    for i, (key, label) in enumerate((("coll", "collective"), ("roll", "roll cyclic"))):
+    names = {"coll": "collective", "roll": "roll cyclic", "pitch": "pitch cyclic",
+             "yaw": "pedal"}
+    sticks = [(k, v) for k, v in names.items() if k in parts]
+    rows = len(sticks) + 1
+    fig, ax = plt.subplots(rows, 2, figsize=(12, 3 * rows))
+    for i, (key, label) in enumerate(sticks):
         for j, k in enumerate((t[:-1] <= 3.0, np.ones(len(t) - 1, bool))):
             a, p = ax[i, j], parts[key]
             b = a.twinx()                  # the reference is 10-100x the corrections
@@ -361,12 +365,12 @@ def plot_learned(parts: dict, path: str, title: str = "") -> str:
     ax[0, 0].set_title("first 3 s", fontsize=10)
     ax[0, 1].set_title("whole flight", fontsize=10)
     for j, k in enumerate((t <= 3.0, np.ones(len(t), bool))):
-        a = ax[2, j]
+        a = ax[rows - 1, j]
         a.plot(t[k], np.asarray(parts["e_z"])[k], "C3-", lw=1.2, label="with the network")
         a.plot(t[k], np.asarray(parts["e_z_without"])[k], "C7--", lw=1.0,
                label="the same gains without it")
         a.set_ylabel("$e_z = z_h - z_s$ [m]")
         a.set_xlabel("t [s]")
         a.grid(alpha=0.3)
-    ax[2, 0].legend(fontsize=8)
+    ax[rows - 1, 0].legend(fontsize=8)
     return save_figure(plt, fig, path, title)

@@ -143,8 +143,9 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     3-D (docs/model.md section 14, docs/3d.md): `gains` a `jaxemu.Gains3D` flies 3-D landings
     (`jaxemu.landing_trajectory_3d`) drawn from `dist`, a `jaxemu.ScenarioDist3D` (None: its
     defaults); their metrics are METRICS_3D (`jaxemu.TrackingErrors3D`'s) and their inputs add
-    pitch0 and the spread 3-D constants (`runner3d`). divert, spread, drift, adapt and
-    learned are planar only there (ValueError before compiling).
+    pitch0 and the spread 3-D constants (`runner3d`); `learned` is then a network of the
+    3-D layer. divert, spread, drift and adapt are planar only there (ValueError before
+    compiling).
     """
     if isinstance(gains, Gains3D) or isinstance(dist, ScenarioDist3D):
         return monte_carlo_3d(

@@ -25,7 +25,7 @@ from ..core.params import Params, paper_params, validate_params
 from ..emulation.laws3d import Gains3D, make_law_3d
 from ..engine.loop import rollout
 from ..engine.observers3d import SaveMetrics3D
-from ..engine.simulation import LEARNED_PLANAR_ONLY
+from ..engine.simulation import checked_learned
 from ..engine.simulation3d import check_3d, landing_loop_3d
 from ..scenarios.landing import UNCERTAIN, sample_scenarios
 from ..scenarios.landing3d import (UNCERTAIN_3D, ScenarioDist3D, perturbed_plant_3d,
@@ -36,20 +36,24 @@ from .chunks import (METRICS_3D, MonteCarloResult, check_run, chunk_for, gusts_o
 __all__ = ["monte_carlo_3d", "run_scenarios_3d", "refusal_3d", "METRICS_3D"]
 
 
-def _run_scenario_3d(sc, ex, law, params, controller, dist, options, *, n):
+def _run_scenario_3d(sc, ex, law, params, controller, dist, options, learned, *, n):
     traj = landing_trajectory_3d(sc.z0, sc.phi0, ex.pitch0, sc.tf)
     plant = perturbed_plant_3d(params, sc.scale, ex.scale)
     loop = landing_loop_3d(traj, law, plant, options, model=params, controller=controller,
-                           disturbance=gusts_of(dist, options.dt), dh0=sc.dh0, dphi0=sc.dphi0)
+                           disturbance=gusts_of(dist, options.dt), dh0=sc.dh0, dphi0=sc.dphi0,
+                           learned=learned)
     e = rollout(loop, plant, n, key=sc.key, observer=SaveMetrics3D(dt=options.dt))
     return {k: getattr(e, k) for k in METRICS_3D + ("diverged", "status", "first_failure")}
 
 
-def run_scenarios_3d(key, index, law, params, dist, options, controller=None, *, n):
-    """Metrics and sampled inputs of 3-D scenarios `index` (traceable; one device's shard)."""
+def run_scenarios_3d(key, index, law, params, dist, options, controller=None, learned=None, *,
+                     n):
+    """Metrics and sampled inputs of 3-D scenarios `index` (traceable; one device's shard);
+    `learned`: a checked 3-D `LearnedFeedforward` or None."""
     sc = sample_scenarios(key, index, dist)
     ex = sample_extras_3d(sc, dist)
-    one = lambda s, e: _run_scenario_3d(s, e, law, params, controller, dist, options, n=n)
+    one = lambda s, e: _run_scenario_3d(s, e, law, params, controller, dist, options, learned,
+                                        n=n)
     m = jax.vmap(one)(sc, ex)
     inp = {"z0": sc.z0, "phi0": sc.phi0, "pitch0": ex.pitch0, "tf": sc.tf, "dh0": sc.dh0,
            "dphi0": sc.dphi0}
@@ -61,7 +65,7 @@ def run_scenarios_3d(key, index, law, params, dist, options, controller=None, *,
 _run_chunk_3d = jax.jit(run_scenarios_3d, static_argnames=("n",))
 
 
-def refusal_3d(*, divert=None, spread=None, drift=None, adapt="none", learned=None):
+def refusal_3d(*, divert=None, spread=None, drift=None, adapt="none"):
     """The message refusing what a 3-D Monte-Carlo does not have (None: nothing refused)."""
     if divert is not None:
         return ("divert= is planar only in Monte-Carlo: 3-D diverts (DivertLanding3D) fly "
@@ -73,8 +77,6 @@ def refusal_3d(*, divert=None, spread=None, drift=None, adapt="none", learned=No
                 "constants uniformly (ScenarioDist3D)")
     if adapt != "none":
         return f"adapt={adapt!r} is not available in 3-D yet (the 3-D model flies adapt='none')"
-    if learned is not None:
-        return LEARNED_PLANAR_ONLY
     return None
 
 
@@ -92,13 +94,14 @@ def monte_carlo_3d(key, n: int, gains: Gains3D, *, mode: str = "feedback",
                    chunk: int | None = None, progress=None, first: int = 0, controller=None,
                    warmup: bool = True, divert=None, spread=None, drift=None,
                    learned=None, **options) -> MonteCarloResult:
-    """`jaxemu.monte_carlo` of 3-D landings (its arguments; `options` are `simulate`'s).
-    `dist`: a `ScenarioDist3D` (None: its defaults); divert, spread, drift, adapt and learned
-    are refused (ValueError), as are planar gains and a planar `ScenarioDist`, before anything
-    compiles."""
+    """`jaxemu.monte_carlo` of 3-D landings (its arguments; `options` are `simulate`'s;
+    `learned` a network of the 3-D layer, `LearnedFeedforward.spatial`, or its JSON form).
+    `dist`: a `ScenarioDist3D` (None: its defaults); divert, spread, drift and adapt are
+    refused (ValueError), as are planar gains, a planar network and a planar `ScenarioDist`,
+    before anything compiles."""
     chunk = check_run(n, first, chunk)
     why = refusal_3d(divert=divert, spread=spread, drift=drift,
-                     adapt=options.get("adapt", OPTIONS["adapt"]), learned=learned)
+                     adapt=options.get("adapt", OPTIONS["adapt"]))
     if why:
         raise ValueError(why)
     if isinstance(mode, str) and not isinstance(gains, Gains3D):    # (a law object: its own)
@@ -113,12 +116,14 @@ def monte_carlo_3d(key, n: int, gains: Gains3D, *, mode: str = "feedback",
     controller = as_controller(controller)
     params = paper_params() if params is None else validate_params(params)
     dist = (ScenarioDist3D() if dist is None else dist).check()
+    learned = checked_learned(learned, dims=3)
     _check_3d_run(law, params, dist, opts, controller)
     steps = int(round(dist.tf[1] / opts.dt))
     devices = jax.local_devices()
     chunk = chunk_for(n, chunk, len(devices))
     local = functools.partial(_run_chunk_3d, law=law, params=params, dist=dist, options=opts,
-                              controller=controller, n=steps)
+                              controller=controller,
+                              learned=checked_learned(learned, elide=True, dims=3), n=steps)
     metrics, inputs, seconds, t_compile = run_chunks(local, key, n, first, chunk, devices,
                                                      warmup, progress)
     info = {"n": int(n), "first": int(first), "steps": steps, "devices": len(devices),
@@ -128,4 +133,6 @@ def monte_carlo_3d(key, n: int, gains: Gains3D, *, mode: str = "feedback",
             "scenario": "landing", "dims": 3,
             **{k: v for k, v in opts.keywords().items()
                if k not in ("lateral_gains", "adapt_gains")}}
+    if learned is not None:
+        info["learned"] = learned.describe()
     return MonteCarloResult(metrics, inputs, summarise_metrics(metrics), info)
