@@ -249,7 +249,8 @@ def plot_learned_parts(cfg, gains: je.Gains, case: dict, path: str, params=None,
     parts = learned_parts(cfg, gains, case, params, options)
     where = ", ".join(f"{k} {float(v):.4g}" for k, v in case.items() if k in cfg.kind.columns[:3])
     adapt = dict(cfg.options if options is None else options).get("adapt", "none")
-    note = "" if adapt == "none" else f" (the correction also holds adapt={adapt!r}'s change)"
+    note = ("" if adapt == "none"
+            else f" (the correction also holds the {adapt} adaptation's change)")
     return plot_learned(parts, path, f"learned feed-forward on the worst held-out case: {where}"
                                      f"{note}")
 
