@@ -120,35 +120,29 @@ class LearnedFeedforward(eqx.Module):
         return cls(tuple(layers), in_scale, out_scale, activation, features).check()
 
     @classmethod
-    def planar(cls, model=None, *, key=0, width: int = 32, depth: int = 2,
-               activation: str = "tanh") -> "LearnedFeedforward":
-        """A fresh network for the planar emulation layer, its scales from `model` (the
-        emulator's nominal `Params`; default `paper_params()`): `planar_scales`."""
-        if model is None:
-            from ..core.params import paper_params
-            model = paper_params()
-        i, o = planar_scales(model)
-        return cls.create(key, i, o, width=width, depth=depth, activation=activation,
-                          features="planar")
-
-    @classmethod
-    def spatial(cls, model=None, *, key=0, width: int = 32, depth: int = 2,
-                activation: str = "tanh") -> "LearnedFeedforward":
-        """A fresh network for the 3-D emulation layer (docs/model.md section 14), its scales
-        from `model` (default `paper_params()`): `learned3d.spatial_scales`, tag "3d"."""
-        if model is None:
-            from ..core.params import paper_params
-            model = paper_params()
-        i, o = spatial_scales(model)
-        return cls.create(key, i, o, width=width, depth=depth, activation=activation,
-                          features="3d")
-
-    @classmethod
-    def for_dims(cls, dims: int, model=None, **kw) -> "LearnedFeedforward":
-        """`planar(model, **kw)` for dims 2, `spatial(model, **kw)` for dims 3."""
+    def for_dims(cls, dims: int, model=None, *, key=0, width: int = 32, depth: int = 2,
+                 activation: str = "tanh") -> "LearnedFeedforward":
+        """A fresh network for the emulation layer of `dims` (2: planar, `planar_scales`; 3:
+        docs/model.md section 14, `learned3d.spatial_scales`), its scales from `model` (the
+        emulator's nominal `Params`; default `paper_params()`) and the layer's feature tag."""
         if dims not in LAYER_LEARNED:
             raise ValueError(f"dims must be 2 or 3, got {dims!r}")
-        return (cls.planar if dims == 2 else cls.spatial)(model, **kw)
+        if model is None:
+            from ..core.params import paper_params
+            model = paper_params()
+        i, o = (planar_scales if dims == 2 else spatial_scales)(model)
+        return cls.create(key, i, o, width=width, depth=depth, activation=activation,
+                          features=LAYER_LEARNED[dims]["features"])
+
+    @classmethod
+    def planar(cls, model=None, **kw) -> "LearnedFeedforward":
+        """`for_dims(2, model, **kw)`: a fresh network for the planar emulation layer."""
+        return cls.for_dims(2, model, **kw)
+
+    @classmethod
+    def spatial(cls, model=None, **kw) -> "LearnedFeedforward":
+        """`for_dims(3, model, **kw)`: a fresh network for the 3-D emulation layer (tag "3d")."""
+        return cls.for_dims(3, model, **kw)
 
     @property
     def sizes(self) -> tuple:
