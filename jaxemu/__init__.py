@@ -64,7 +64,7 @@ from .scenarios.divert3d import (DivertLanding3D, divert_landing_3d, divert3d_fe
                                  landing_report_3d, read_scenarios_3d)
 from .control.guidance3d import DivertGuidance3D, GuidanceState3D
 from .emulation.inversion3d import position_reference_sticks_3d
-from .core.options import TRACKS, LateralGains, DEFAULT_LATERAL
+from .core.options import TRACKS, TRIMS, LateralGains, DEFAULT_LATERAL
 from .analysis.linear import LinearModel, linearize
 from .analysis.stability import loop_margins
 from .analysis.requirements import MarginRequirements
@@ -250,6 +250,7 @@ __all__ = [
     "GuidanceState3D",
     "position_reference_sticks_3d",
     "TRACKS",
+    "TRIMS",
     "LateralGains",
     "DEFAULT_LATERAL",
     "LinearModel",

@@ -366,3 +366,84 @@ def test_the_composed_margin_penalty_keeps_lapack_unbatched(adapt):
     calls = lapack_calls(hlo)
     assert any("getrf" in ln for ln in calls)
     assert all('num_batch_dims = "0"' in ln for ln in calls), [c[:120] for c in calls]
+
+
+# ------------------------------------------------------------ trim="measured" (model 16.3)
+
+_OFF_PLANTS = {"act_a0 -8 %": P.replace(act_a0=P.act_a0 * 0.92),
+               "m_h -9 %": P.replace(m_h=P.m_h * 0.91),
+               "c_atm +2.6 %": P.replace(c_atm=P.c_atm * 1.026)}
+
+
+@pytest.mark.parametrize("name", sorted(_OFF_PLANTS))
+def test_the_measured_trim_stick_holds_the_plants_level_hover(name):
+    # closed form, section 3 written out: the actuator at rest under the stick sits at
+    # theta = act_b0 delta / act_a0, and there the rotor thrust k_nl (c^3/3 theta - c^2/2)
+    # carries m_h g_h
+    from jaxemu.emulation.adaptation import trim_stick
+    p = _OFF_PLANTS[name]
+    theta = p.act_b0 * float(trim_stick(p)) / p.act_a0
+    thrust = p.k_nl * (p.c_atm**3 / 3 * theta - p.c_atm**2 / 2)
+    assert thrust == pytest.approx(p.m_h * p.g_h, rel=1e-12)
+    assert abs(float(trim_stick(p)) - float(trim_stick(P))) > 1e-3     # a real mismatch
+
+
+@pytest.mark.parametrize("adapt", ["none", "disturbance"])
+def test_a_measured_trim_removes_a_pure_trim_mismatch_exactly(adapt):
+    # a helicopter 3 % heavier in g_h only needs a constant extra stick: its trim moves, its
+    # stick effectiveness does not. Level landing (phi = 0 throughout): with the measured trim
+    # the heave channel is exactly the nominal plant's (the offset, or the observer started
+    # at the hover's acceleration, carries the extra weight from t_0); with the model's trim
+    # the same plant is off by centimetres.
+    traj = je.landing_trajectory(-100.0, 0.0, 10.0)
+    heavy = P.replace(g_h=P.g_h * 1.03)
+    fly = lambda plant, trim: je.simulate(traj, G, plant, model=P, adapt=adapt, trim=trim,
+                                          **OPTS)
+    nominal, measured, model = fly(P, "model"), fly(heavy, "measured"), fly(heavy, "model")
+    gap = np.abs(np.asarray(measured.z_h) - np.asarray(nominal.z_h)).max()
+    miss = np.abs(np.asarray(model.z_h) - np.asarray(nominal.z_h)).max()
+    assert gap <= 1e-12 and miss > 0.01, (gap, miss)           # measured: gap 3e-14, miss 0.02-0.04
+    from jaxemu.emulation.adaptation import trim_stick
+    offset = float(trim_stick(heavy) - trim_stick(P))
+    np.testing.assert_allclose(np.asarray(measured.delta_coll) - np.asarray(nominal.delta_coll),
+                               offset, rtol=1e-9)
+
+
+def test_a_measured_trim_on_the_nominal_plant_changes_nothing_without_adaptation():
+    traj = je.landing_trajectory(-120.0, 0.3, 12.0)
+    a = je.simulate(traj, G, P, trim="measured", **OPTS)
+    b = je.simulate(traj, G, P, **OPTS)
+    assert np.array_equal(np.asarray(a.z_h), np.asarray(b.z_h))
+    assert np.array_equal(np.asarray(a.delta_coll), np.asarray(b.delta_coll))
+
+
+@pytest.mark.parametrize("name", sorted(_OFF_PLANTS))
+def test_the_parameter_estimator_starts_on_the_measured_hover(name):
+    # the start estimates r0 satisfy the hover's equation g = psi0 . r (within the prior's
+    # pull, Q / (w |psi0|^2) ~ 1e-4), so the adapted model's own trim stick (closed form:
+    # act_a0 theta_hover(r) / act_b0(r), written out here) is the measured one
+    from jaxemu.emulation.adaptation import adapt_init, trim_stick
+    p = _OFF_PLANTS[name]
+    x0 = HelicopterState(h=jnp.float64(100.0), v=0.0, phi=0.3, p=0.0, theta0=0.1, dtheta0=0.0,
+                         y=0.0, v_y=0.0)
+    g = je.DEFAULT_ADAPT
+    r = np.asarray(adapt_init(x0, P, g, "parameters", trim_stick(p), 0.01).r)
+    k_nl, b0 = P.k_nl * r[1], P.act_b0 * r[0] / r[1]
+    th = (P.m_h * P.g_h / k_nl + P.c_atm**2 / 2) * 3 / P.c_atm**3
+    stick = P.act_a0 * th / b0
+    want, start = float(trim_stick(p)), float(trim_stick(P))
+    assert abs(stick - want) <= 2e-4 * abs(start - want), (stick, want, start)
+    assert r[2] == 1.0                                  # the hover says nothing of z_w
+    # and without the measurement the estimator starts at its prior
+    assert np.array_equal(np.asarray(adapt_init(x0, P, g, "parameters").r), np.ones(3))
+
+
+def test_trim_is_a_checked_static_option_recorded_by_a_gains_file():
+    o = je.Options.make(trim="measured", adapt="parameters")
+    assert o.to_json() == {"adapt": "parameters", "trim": "measured"}
+    assert je.Options.from_json(o.to_json()) == o
+    with pytest.raises(ValueError, match="trim must be one of"):
+        je.Options.make(trim="hover")
+    with pytest.raises(ValueError, match="trim='measured' is not available in 3-D"):
+        je.simulate(je.landing_trajectory_3d(-50.0, 0.1, 0.1, 10.0), je.default_gains_3d(),
+                    P, mode="feedback", trim="measured")

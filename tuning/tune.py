@@ -73,12 +73,7 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
                     help="what the helicopter emulates: attitude (h, phi) or position (h, y; "
                          "tunes the lateral gains too; needs --mode feedback --reference "
                          "spacecraft)")
-    ap.add_argument("--adapt", choices=("none", "disturbance", "parameters"), default=d("none"),
-                    help="adaptive emulation (jaxemu.emulation.adaptation): disturbance observers, or "
-                         "online estimates of z_w, the thrust constant and the actuator gain; "
-                         "its bandwidths / forgetting / prior are tuned with the gains")
-    ap.add_argument("--catch-up", type=int, default=d(0), metavar="N", help="collective "
-                    "catch-up over the first N steps (simulate option catch_up; 0: none)")
+    _start_arguments(ap, d)
     ap.add_argument("--track-weight", type=float, default=d(1.0),
                     help="with --track position: 1 = position, 0 = attitude")
     ap.add_argument("--y1", type=float, nargs=2, metavar=("LO", "HI"),
@@ -147,6 +142,20 @@ def _learned_arguments(ap, d) -> None:
                     help="with --learned: train the network alone, the gains held")
 
 
+def _start_arguments(ap, d) -> None:
+    """The emulator's options of what it knows at the start: adaptation, catch-up, trim."""
+    ap.add_argument("--adapt", choices=("none", "disturbance", "parameters"), default=d("none"),
+                    help="adaptive emulation (jaxemu.emulation.adaptation): disturbance observers, or "
+                         "online estimates of z_w, the thrust constant and the actuator gain; "
+                         "its bandwidths / forgetting / prior are tuned with the gains")
+    ap.add_argument("--catch-up", type=int, default=d(0), metavar="N", help="collective "
+                    "catch-up over the first N steps (simulate option catch_up; 0: none)")
+    ap.add_argument("--trim", choices=je.TRIMS, default=d("model"),
+                    help="the emulator's collective trim: its model's (default), or measured "
+                         "(the stick that held the helicopter's hover before the start; "
+                         "simulate option trim, planar only)")
+
+
 def _dims_arguments(ap, d) -> None:
     ap.add_argument("--dims", type=int, choices=(2, 3), default=d(2),
                     help="2: the plane; 3: four sticks, 3-D landings (docs/3d.md)")
@@ -207,7 +216,7 @@ def _range_fields(a) -> dict:
 def _config_from_args(a) -> TuneConfig:
     options = {"inversion": a.inversion, "reference": a.reference, "saturate": not a.no_saturate,
                "track": a.track, "track_weight": a.track_weight, "adapt": a.adapt,
-               "catch_up": a.catch_up}
+               "catch_up": a.catch_up, "trim": a.trim}
     loss = LossConfig(a.z_scale, a.phi_scale, a.y_scale, a.effort, a.saturation, a.worst_p,
                       peak=a.peak, psi_scale=a.psi_scale)
     margins = MarginRequirements(a.min_gain_margin, a.min_phase_margin, a.max_ms,
@@ -252,6 +261,8 @@ _FLAG_FIELDS = {
     "margin_weight": lambda c: c.margin_weight,
     "scenario": lambda c: c.scenario, "track": lambda c: c.track,
     "adapt": lambda c: c.options.get("adapt", "none"),
+    "catch_up": lambda c: c.options.get("catch_up", 0),
+    "trim": lambda c: c.options.get("trim", "model"),
     "track_weight": lambda c: c.options.get("track_weight", 1.0),
     "y1": lambda c: c.divert_ranges and c.divert_ranges.y1,
     "y_scale": lambda c: c.loss.y_scale, "spread": lambda c: c.spread,

@@ -20,7 +20,7 @@ __all__ = ["Options", "INVERSIONS", "REFERENCES", "TRACKS", "LATERAL_NOTE", "lat
            "check_inversion", "check_reference", "check_track", "check_dt", "check_positive_int",
            "check_bool", "check_options", "options_diff", "check_track_weight", "as_lateral_gains",
            "split_options", "ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "as_adapt_gains",
-           "CATCH_UP_MAX", "check_catch_up"]
+           "CATCH_UP_MAX", "check_catch_up", "TRIMS"]
 
 #: Reference-stick inversions (docs/model.md section 5).
 INVERSIONS = ("linear", "coupled")
@@ -49,8 +49,9 @@ def lateral_note(options: dict, col: str) -> str | None:
 #: (`DEFAULT_LATERAL`, `jaxemu.emulation.adaptation.DEFAULT_ADAPT`); adapt_gains may be a partial dict.
 OPTIONS = {"dt": 0.01, "saturate": True, "inversion": "linear", "reference": "desired",
            "track": "attitude", "track_weight": 1.0, "lateral_gains": None, "adapt": "none",
-           "adapt_gains": None, "catch_up": 0}
-STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track", "adapt", "catch_up")
+           "adapt_gains": None, "catch_up": 0, "trim": "model"}
+STATIC_OPTIONS = ("dt", "saturate", "inversion", "reference", "track", "adapt", "catch_up",
+                  "trim")
 #: The longest collective catch-up (steps) `catch_up` may ask for.
 CATCH_UP_MAX = 100
 NUMERIC_OPTIONS = ("track_weight", "lateral_gains", "adapt_gains")
@@ -72,6 +73,11 @@ DEFAULT_LATERAL = LateralGains(2.0, 3.0, 0.5)
 
 #: Online adaptation of the emulator (`jaxemu.emulation.adaptation`).
 ADAPTS = ("none", "disturbance", "parameters")
+#: Where the emulator's collective trim comes from (beyond the model contract, docs/model.md
+#: section 16.3): "model" (the model contract's: the inversion of the emulator's model) or
+#: "measured" (the collective stick that held the helicopter's hover before the start, which
+#: the testbed reads; `jaxemu.emulation.adaptation.trim_stick`).
+TRIMS = ("model", "measured")
 
 
 class AdaptGains(NamedTuple):
@@ -237,6 +243,7 @@ def check_options(options: dict) -> dict:
     _one_of("adapt", full["adapt"], ADAPTS)
     as_adapt_gains(full["adapt_gains"])
     check_catch_up(full["catch_up"])
+    _one_of("trim", full["trim"], TRIMS)
     if full["track"] == "position" and (full["reference"] != "spacecraft"
                                         or full["inversion"] != "coupled"):
         raise ValueError('track="position" inverts the spacecraft\'s simulated motion through '
@@ -264,7 +271,7 @@ class Options:
     """The options of a rollout as one immutable value (docs/model.md sections 5, 6, 9, 11):
     structure static (part of the compiled program), numbers leaves (never recompile).
 
-    dt [s], saturate, inversion, reference, track, adapt, catch_up [steps]: static;
+    dt [s], saturate, inversion, reference, track, adapt, catch_up [steps], trim: static;
     track_weight [-],
     lateral_gains (`LateralGains`), adapt_gains (`AdaptGains`): leaves. Build it with
     `Options.make(**keywords)` (the eager checks; None means a default) or from a gains file's
@@ -281,6 +288,7 @@ class Options:
     track: str = static("attitude")
     adapt: str = static("none")
     catch_up: int = static(0)
+    trim: str = static("model")
 
     @classmethod
     def make(cls, **kw) -> "Options":
@@ -294,7 +302,7 @@ class Options:
                    saturate=check_bool("saturate", full["saturate"]),
                    inversion=full["inversion"], reference=full["reference"],
                    track=full["track"], adapt=full["adapt"],
-                   catch_up=check_catch_up(full["catch_up"]))
+                   catch_up=check_catch_up(full["catch_up"]), trim=full["trim"])
 
     @classmethod
     def from_json(cls, d: dict) -> "Options":

@@ -52,7 +52,7 @@ from ..core.options import ADAPTS, DEFAULT_ADAPT, AdaptGains, as_adapt_gains
 
 __all__ = ["ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "AdaptState", "adapt_init", "adapt_step",
            "adapt_record", "adapted_model", "as_adapt_gains", "TUNABLE", "regressor",
-           "converged_at_rest"]
+           "converged_at_rest", "trim_stick", "trim_offset"]
 
 #: The adaptation numbers the tuner fits, per mode.
 TUNABLE = {"disturbance": ("omega_h", "omega_phi"),
@@ -73,18 +73,58 @@ class AdaptState(NamedTuple):
     at_bound: Any    # an estimate is held at its bound (this step)
 
 
-def adapt_init(x_h0, model: Params, g: AdaptGains) -> AdaptState:
-    dt = jnp.result_type(float)
-    z = jnp.zeros((), dt)
+def trim_stick(p: Params):
+    """The collective stick [rad] that holds a level hover of the helicopter of `p`:
+    act_a0 theta_hover / act_b0 (section 3's actuator at rest at theta_hover)."""
+    return p.act_a0 * p.theta_hover / p.act_b0
+
+
+def trim_offset(trim, model: Params):
+    """The measured trim stick `trim` [rad] minus the model's own (`trim_stick(model)`):
+    the correction of the reference collective with trim="measured" and adapt="none"."""
+    return trim - trim_stick(model)
+
+
+def adapt_init(x_h0, model: Params, g: AdaptGains, adapt: str = "parameters",
+               trim=None, dt: float = 0.01) -> AdaptState:
+    """The estimator's state at t_0. `trim` None: the model contract's start (the model
+    actuator at the model's trim, estimates at their prior). `trim` = the measured stick
+    [rad] that held the helicopter's level hover before the start (option trim="measured",
+    docs/model.md section 16.3): the state the estimator reaches over that hover. The model
+    actuator sits at rest under that stick; "disturbance": the heave observer holds the
+    acceleration the model predicts for it, with the opposite sign (its correction is then
+    the trim offset); "parameters": the hover's equation, F[s^2 h] + g = g = psi0 . r with
+    psi0 = (A0 theta_m, -B0, 0), enters the information as one forgetting window of
+    samples, R = psi0 psi0^T / (1 - lambda), b = psi0 g / (1 - lambda), and r starts at
+    (R + Q)^-1 (b + Q 1) (clipped to its bounds), as the update rule would give."""
+    ft = jnp.result_type(float)
+    z = jnp.zeros((), ft)
     c = jnp.cos(x_h0.phi)
-    # the emulator cannot measure theta0: its model actuator starts at the model's trim
+    # the emulator cannot measure theta0: its model actuator starts at rest under the stick it
+    # believes held the hover (the model's trim, or the measured one)
+    coll = trim_stick(model) + z if trim is None else trim + z
+    theta_m = model.theta_hover + z if trim is None else model.act_b0 * coll / model.act_a0
+    r, b, R = jnp.ones(3, ft), jnp.zeros(3, ft), jnp.zeros((3, 3), ft)
+    obs_h = jnp.stack([x_h0.h + z, z, z])
+    if trim is not None and adapt == "disturbance":
+        d_h = -(rotor_thrust(theta_m, model) / model.m_h - model.g_h)
+        obs_h = obs_h.at[2].set(jnp.clip(d_h, -g.d_max, g.d_max))
+    if trim is not None and adapt == "parameters":
+        A0 = model.k_nl * model.c_atm**3 / (3 * model.m_h)
+        B0 = model.k_nl * model.c_atm**2 / (2 * model.m_h)
+        psi0 = jnp.stack([A0 * theta_m, -B0 + z, z])
+        w = 1.0 / (1.0 - jnp.exp(-dt / g.tau_forget))
+        R = w * jnp.outer(psi0, psi0)
+        b = w * psi0 * model.g_h
+        Q = (g.sigma_e**2 / g.p0) * jnp.eye(3, dtype=ft)
+        r = jnp.clip(linsolve.solve(R + Q, b + Q @ jnp.ones(3, ft)), 1.0 - g.r_span,
+                     1.0 + g.r_span)
     return AdaptState(
-        theta=jnp.stack([model.theta_hover + z, z]),
-        obs_h=jnp.stack([x_h0.h + z, z, z]), obs_phi=jnp.stack([x_h0.phi + z, z, z]),
-        filt=jnp.stack([x_h0.h + z, z, model.theta_hover * c, z, c + z, z]),
-        r=jnp.ones(3, dt), b=jnp.zeros(3, dt), R=jnp.zeros((3, 3), dt), ex=jnp.zeros(4, dt),
-        last=jnp.stack([model.act_a0 * model.theta_hover / model.act_b0 + z, z,
-                        x_h0.h + z, x_h0.phi + z]),
+        theta=jnp.stack([theta_m, z]),
+        obs_h=obs_h, obs_phi=jnp.stack([x_h0.phi + z, z, z]),
+        filt=jnp.stack([x_h0.h + z, z, theta_m * c, z, c + z, z]),
+        r=r, b=b, R=R, ex=jnp.zeros(4, ft),
+        last=jnp.stack([coll, z, x_h0.h + z, x_h0.phi + z]),
         started=jnp.zeros((), bool), at_bound=jnp.zeros((), bool))
 
 

@@ -31,6 +31,13 @@ start (theta_hover, at rest) onto the state the inversion assumes (either track:
 or the position inversion's theta_ref); it is added last, after the learned and the
 adaptation's corrections. 0 (the default) leaves the
 step as it was.
+
+trim="measured" (beyond the paper, docs/model.md section 16.3): the emulator reads the collective
+stick that held the helicopter's level hover before the start (`adaptation.trim_stick` of the
+plants' `params`: the one number of the plant it is given) instead of assuming its model's.
+With adapt="none" the reference collective is offset by the difference (with the adaptation's
+corrections); "disturbance" and "parameters" start their estimators from that hover
+(`adaptation.adapt_init`). "model" (the default) is the model contract's.
 """
 from __future__ import annotations
 
@@ -43,7 +50,7 @@ from ..core.options import (DEFAULT_ADAPT, DEFAULT_LATERAL, AdaptGains, LateralG
 from ..core.params import Params, validate_params
 from ..plants.helicopter import HelicopterState
 from ..plants.spacecraft import SpacecraftState, spacecraft_acceleration_z
-from .adaptation import adapt_init, adapt_record, adapt_step
+from .adaptation import adapt_init, adapt_record, adapt_step, trim_offset, trim_stick
 from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
 from .inversion import (actuator_inverse, desired_theta, field_theta, position_reference_sticks,
@@ -59,6 +66,7 @@ class LayerState(NamedTuple):
     lateral: Any = ()           # the lateral PID (track="position")
     adapt: Any = ()             # observers / estimator (adapt != "none")
     catch: Any = ()             # the collective catch-up (catch_up > 0)
+    trim: Any = ()              # trim="measured", adapt="none": the trim offset [rad]
 
 
 class LayerInput(NamedTuple):
@@ -95,6 +103,7 @@ class EmulationLayer:
     saturate: bool = static(True)
     dt: float = static(0.01)
     catch_up: int = static(0)
+    trim: str = static("model")
 
     def check(self) -> "EmulationLayer":
         """Eager validation (ValueError/TypeError naming the field)."""
@@ -102,7 +111,7 @@ class EmulationLayer:
         check_bool("saturate", self.saturate), check_dt(self.dt), check_track(self.track)
         check_track_weight(self.track_weight), as_lateral_gains(self.lateral)
         check_options({"inversion": self.inversion, "reference": self.reference,
-                       "track": self.track, "catch_up": self.catch_up})
+                       "track": self.track, "catch_up": self.catch_up, "trim": self.trim})
         check_law(self.law)
         if self.track == "position" and not law_closes_loop(self.law):
             raise ValueError('track="position" closes its loop on the helicopter: it needs '
@@ -116,11 +125,15 @@ class EmulationLayer:
         return self
 
     def init(self, x_s0: SpacecraftState, x_h0: HelicopterState, params: Params) -> LayerState:
-        ad = adapt_init(x_h0, self.model, self.adapt_gains) if self.adapt != "none" else ()
+        trim = trim_stick(params) if self.trim == "measured" else None   # read, not modelled
+        ad = adapt_init(x_h0, self.model, self.adapt_gains, self.adapt, trim, self.dt) \
+            if self.adapt != "none" else ()
+        offset = trim_offset(trim, self.model) if trim is not None and self.adapt == "none" \
+            else ()
         lateral = pid_init(x_s0.h) if self.track == "position" else ()
         catch = catch_up_init(self.catch_up, x_s0.h.dtype, self.saturate) if self.catch_up else ()
         return LayerState(emulator_init(x_s0.h), self.law.init(params, self.model), lateral, ad,
-                          catch)
+                          catch, offset)
 
     def reference_theta(self, inp: LayerInput, model: Params):
         """(theta_ref, theta_ref', theta_ref'', delta_rollref) of `reference_sticks`."""
@@ -178,6 +191,8 @@ class EmulationLayer:
             coll_ref, roll_ref = self.learned_sticks(state, inp, coll_ref, roll_ref, model)
         if self.adapt != "none":
             coll_ref, roll_ref = coll_ref + corr[0], roll_ref + corr[1]
+        elif self.trim == "measured":
+            coll_ref = coll_ref + state.trim
         catch = state.catch
         if self.catch_up:
             c, catch = catch_up_step(catch, th, dth, coll_ref, model, self.dt, self.catch_up,
@@ -192,4 +207,4 @@ class EmulationLayer:
         if self.adapt != "none":
             ad = adapt_record(ad, inp.x_h.h, inp.x_h.phi, out.coll, out.roll)
             out = out._replace(estimate_bound=ad.at_bound)
-        return LayerState(emu, law_state, lateral, ad, catch), out
+        return LayerState(emu, law_state, lateral, ad, catch, state.trim), out

@@ -59,7 +59,7 @@ def landing_loop(traj, law, params: Params, options: Options = Options(), *,
                            track_weight=o.track_weight, lateral=o.lateral_gains,
                            adapt_gains=o.adapt_gains, learned=learned, inversion=o.inversion,
                            reference=o.reference, track=o.track, adapt=o.adapt,
-                           catch_up=o.catch_up,
+                           catch_up=o.catch_up, trim=o.trim,
                            saturate=o.saturate, dt=dt)
     ctrl = parts.controller if controller is None else controller
     return ClosedLoop(ctrl, layer, parts.x_s0, parts.n_own, desired=parts.desired,
@@ -133,7 +133,8 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
              track: str = OPTIONS["track"], track_weight=OPTIONS["track_weight"],
              lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
              adapt_gains=OPTIONS["adapt_gains"], disturbance=None, key=None,
-             observer=None, learned=None, catch_up: int = OPTIONS["catch_up"]):
+             observer=None, learned=None, catch_up: int = OPTIONS["catch_up"],
+             trim: str = OPTIONS["trim"]):
     """Fly the closed loop along `traj` (docs/model.md sections 2-7) and return the `Rollout`.
 
     Args:
@@ -178,6 +179,11 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         section 16.3, `jaxemu.emulation.catchup`): the first N collective references add the
         least-norm sticks that bring the actuator from its known start (theta_hover, at rest)
         onto the state the inversion assumes; 0 (default): none. Both tracks, planar and 3-D.
+      trim: the emulator's collective trim (beyond the model contract, docs/model.md section
+        16.3): "model" (default: its model's) or "measured" (the stick that held the
+        helicopter's hover before the start, `jaxemu.emulation.adaptation.trim_stick` of
+        `params`); with adapt="none" an offset of the reference collective, with an
+        adaptation the estimator's start. Planar only.
     Returns the observer's result; `status` and `first_failure` report a failed rollout.
     A 3-D scenario (`Trajectory3D`, docs/model.md section 14) takes `Gains3D` and returns a
     `Rollout3D` (`jaxemu.engine.simulation3d`).
@@ -190,11 +196,11 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
             reference=reference, track=track, track_weight=track_weight,
             lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains,
             disturbance=disturbance, key=key, observer=observer, catch_up=catch_up,
-            learned=learned)
+            learned=learned, trim=trim)
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
                                reference=reference, track=track, track_weight=track_weight,
                                lateral_gains=lateral_gains, adapt=adapt,
-                               adapt_gains=adapt_gains, catch_up=catch_up)
+                               adapt_gains=adapt_gains, catch_up=catch_up, trim=trim)
     law = make_law(mode, gains)
     if options.track == "position" and not law_closes_loop(law):
         raise ValueError('track="position" closes its loop on the helicopter: it needs mode='

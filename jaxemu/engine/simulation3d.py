@@ -3,7 +3,7 @@ one scenario and the 3-D observers, registered as the simulator of 3-D scenarios
 `jaxemu.simulate(Trajectory3D, Gains3D, params)` needs no other name.
 
 Options the 3-D model does not have yet are refused before anything compiles: adapt (the
-planar estimators), planar `Gains`, a controller that returns two thrusts (called eagerly on
+planar estimators), trim="measured", planar `Gains`, a controller that returns two thrusts (called eagerly on
 shapes only, `jax.eval_shape`), a law object that reads planar inputs or returns two sticks
 (its step on shapes only). track="position" (docs/model.md section 14.3)
 needs, as in the plane, reference="spacecraft", inversion="coupled" and a law that closes its
@@ -33,7 +33,7 @@ from .simulation import (check_run_inputs, checked_learned, run_batched, run_ste
 
 __all__ = ["simulate_3d", "landing_loop_3d", "check_3d"]
 
-_PLANAR_ONLY = {"adapt": "none"}
+_PLANAR_ONLY = {"adapt": "none", "trim": "model"}
 
 
 def landing_loop_3d(traj, law, params: Params, options: Options = Options(), *,
@@ -108,13 +108,13 @@ def _check_law_outputs(law, state, loop):
 
 def simulate_3d(traj, gains, params: Params, *, dt, mode, saturate, inversion, controller,
                 model, n_steps, checkpoint, reference, track, track_weight, lateral_gains,
-                adapt, adapt_gains, disturbance, key, observer, catch_up=0, learned=None):
+                adapt, adapt_gains, disturbance, key, observer, catch_up=0, learned=None, trim="model"):
     """`jaxemu.simulate` on a 3-D scenario (its keywords; see its docstring): returns a
     `Rollout3D` (or `TrackingErrors3D` with `observer=SaveMetrics()`)."""
     options = simulate_options(traj, mode, dt=dt, saturate=saturate, inversion=inversion,
                                reference=reference, track=track, track_weight=track_weight,
                                lateral_gains=lateral_gains, adapt=adapt,
-                               adapt_gains=adapt_gains, catch_up=catch_up)
+                               adapt_gains=adapt_gains, catch_up=catch_up, trim=trim)
     law = make_law_3d(mode, gains)
     controller, model, disturbance, key = check_run_inputs(params, controller, n_steps,
                                                            checkpoint, model, disturbance, key)

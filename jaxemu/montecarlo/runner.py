@@ -124,12 +124,13 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
                 track_weight=OPTIONS["track_weight"],
                 lateral_gains=OPTIONS["lateral_gains"], adapt: str = OPTIONS["adapt"],
                 adapt_gains=OPTIONS["adapt_gains"], learned=None,
-                catch_up: int = OPTIONS["catch_up"]) -> MonteCarloResult:
+                catch_up: int = OPTIONS["catch_up"],
+                trim: str = OPTIONS["trim"]) -> MonteCarloResult:
     """Run scenarios first .. first + n - 1 of `dist` with `gains`; per-scenario metrics and a
     summary.
 
     `dt`, `saturate`, `inversion`, `reference`, `track`, `track_weight`, `lateral_gains`,
-    `adapt`, `adapt_gains` and `learned` (a `LearnedFeedforward` or its JSON dict) are
+    `adapt`, `adapt_gains`, `catch_up`, `trim` and `learned` (a `LearnedFeedforward` or its JSON dict) are
     `simulate`'s options (a gains file's "options" pass straight through); `divert`: a
     `DivertRanges` to draw divert landings from (docs/model.md section 11) instead of trajectories; `drift`: a
     `DriftRanges` of time-varying helicopters (`jaxemu.plants.disturbance.PlantDrift`); `controller` replaces Eq. 6 as in `simulate`. `chunk`
@@ -143,8 +144,8 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
     (`jaxemu.landing_trajectory_3d`) drawn from `dist`, a `jaxemu.ScenarioDist3D` (None: its
     defaults); their metrics are METRICS_3D (`jaxemu.TrackingErrors3D`'s) and their inputs add
     pitch0 and the spread 3-D constants (`runner3d`); `learned` is then a network of the
-    3-D layer, `divert` a `jaxemu.DivertRanges3D` (3-D divert landings). spread, drift and
-    adapt are planar only there (ValueError before compiling).
+    3-D layer, `divert` a `jaxemu.DivertRanges3D` (3-D divert landings). spread, drift,
+    adapt and trim="measured" are planar only there (ValueError before compiling).
     """
     if isinstance(gains, Gains3D) or isinstance(dist, ScenarioDist3D):
         return monte_carlo_3d(
@@ -153,12 +154,12 @@ def monte_carlo(key, n: int, gains: Gains, *, mode: str = "feedback",
             drift=drift, learned=learned, dt=dt, saturate=saturate, inversion=inversion,
             reference=reference, track=track, track_weight=track_weight,
             lateral_gains=lateral_gains, adapt=adapt, adapt_gains=adapt_gains,
-            catch_up=catch_up)
+            catch_up=catch_up, trim=trim)
     chunk = check_run(n, first, chunk)
     law = make_law(mode, gains)
     options = Options.make(dt=dt, saturate=saturate, inversion=inversion, reference=reference,
                            track=track, track_weight=track_weight, lateral_gains=lateral_gains,
-                           adapt=adapt, adapt_gains=adapt_gains, catch_up=catch_up)
+                           adapt=adapt, adapt_gains=adapt_gains, catch_up=catch_up, trim=trim)
     controller = as_controller(controller)
     learned = checked_learned(learned)
     params = paper_params() if params is None else validate_params(params)
