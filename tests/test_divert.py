@@ -377,7 +377,7 @@ def test_tune_monte_carlo_and_tradeoff_on_diverts(tmp_path, capsys):
     assert tune_main(["--mode", "feedback", "--reference", "spacecraft", "--track", "position",
                       "--scenario", "divert", "--steps", "2", "--batch", "2", "--z0", "-20",
                       "-10", "--tf", "6", "6", "--out", out, "--no-progress",
-                      "--no-report"]) == 0
+                      "--no-report", "--scales", "fixed"]) == 0
     gf = json.load(open(out))
     assert gf["options"]["track"] == "position" and set(gf["options"]["lateral_gains"]) == {
         "k_y", "kd_y", "ki_y"}

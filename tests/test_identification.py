@@ -239,7 +239,8 @@ def test_the_params_file_round_trips_into_tune_evaluate_and_montecarlo(tmp_path,
     g = str(tmp_path / "g.json")
     assert tune_main(["--mode", "feedback", "--steps", "2", "--batch", "2", "--z0", "-8", "-4",
                       "--tf", "2", "2", "--params", heli, "--spread", "identified", "--robust",
-                      "mean", "--out", g, "--no-progress", "--no-report"]) == 0
+                      "mean", "--out", g, "--no-progress", "--no-report", "--scales",
+                      "fixed"]) == 0
     gf = json.load(open(g))
     assert gf["config"]["model"]["params"]["k_nl"] == pytest.approx(pf["params"].k_nl)
     # a robust run's --spread restated on resume (without --robust) is no conflict

@@ -338,7 +338,8 @@ def test_the_tuner_trains_the_network_with_the_gains_and_resumes_bit_for_bit(x64
     cfg = TuneConfig(mode="feedback", steps=4, batch=3, checkpoint_every=2, lr=0.01,
                      ranges=je.Ranges(z0=(-8.0, -4.0), phi0=(-0.3, 0.3), tf=(2.0, 2.5)),
                      options={"reference": "spacecraft", "inversion": "coupled"},
-                     learned="mlp", learned_width=4, learned_depth=1, learned_lr=1e-3)
+                     learned="mlp", learned_width=4, learned_depth=1, learned_lr=1e-3,
+                     scales="fixed")
     whole = tune(cfg, str(tmp_path / "whole.json"), progress=False)
     part = str(tmp_path / "part.json")
     tune(cfg, part, progress=False, stop_after=2)

@@ -15,6 +15,8 @@ from tuning.batches import Ranges
 from tuning.loss import LossConfig, batch_loss
 from tuning.tune import TuneConfig, main, tune
 
+from conftest import run_main
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = Ranges(z0=(-25.0, -10.0), phi0=(-0.4, 0.4), tf=(3.0, 3.0))
 # The small tuning runs share one problem: paper mode, 4 landings of SMALL, the coupled
@@ -200,6 +202,40 @@ def test_cli_help_and_a_three_step_run(tmp_path):
     assert (tmp_path / "g_worst.png").stat().st_size > 10_000
 
 
+def test_fixed_scales_are_the_start_gains_and_compile_no_curvature_program(tmp_path, capsys):
+    # closed form: each gain's |start value|, FALLBACK_SCALES' where a start gain is 0 (paper
+    # defaults: kd_coll, ki_coll, kd_roll, ki_roll, d, d1); the curvature program's jit never
+    # runs (its cache stays as it was); resume keeps the stored choice and refuses another
+    from tuning import loop
+    from tuning.optim import FALLBACK_SCALES
+    out = str(tmp_path / "f.json")
+    before = loop._hessian_diagonal._cache_size()
+    assert main(["--steps", "2", *SMALL_ARGV, "--scales", "fixed", "--out", out,
+                 "--no-progress", "--no-report"]) == 0
+    assert loop._hessian_diagonal._cache_size() == before
+    p = json.load(open(out))
+    start, fb = je.default_gains("paper"), FALLBACK_SCALES["paper"]
+    want = [abs(g) if g != 0 else f for g, f in zip(start, fb)]
+    assert p["checkpoint"]["scales"] == pytest.approx(want, rel=1e-15)
+    assert p["config"]["scales"] == "fixed"
+    rc, _, err = run_main(main, ["--resume", "--out", out, "--scales", "curvature",
+                                 "--no-progress"], capsys)
+    assert rc == 2 and "--scales 'curvature' (stored: 'fixed')" in err
+    with pytest.raises(ValueError, match="scales must be one of"):
+        TuneConfig(scales="none")
+    # a start tree with more than the gains (here the adaptation's numbers, whose key sorts
+    # first): the fallbacks of the zero gains (d, d1) stay on those gains
+    from tuning.loop import start_tree
+    from tuning.optim import gain_scales
+    cfg = TuneConfig(mode="feedback", options={"reference": "spacecraft", "adapt": "disturbance"})
+    start = start_tree(cfg)
+    paths = [jax.tree_util.keystr(k) for k, _ in jax.tree_util.tree_flatten_with_path(start)[0]]
+    got = dict(zip(paths, gain_scales("feedback", start)))
+    assert got["['gains'].d"] == FALLBACK_SCALES["feedback"].d == 1e-3
+    assert got["['gains'].d1"] == FALLBACK_SCALES["feedback"].d1 == 0.01
+    assert got["['adapt_gains']['omega_h']"] == start["adapt_gains"]["omega_h"] == 10.0
+
+
 @pytest.mark.parametrize("argv", [["--mode", "fast"], ["--steps", "0"], ["--steps", "x"],
                                   ["--z0", "-10", "-50"], ["--lr", "-1"], ["--resume",
                                   "--out", "/nonexistent/g.json"]])
@@ -345,7 +381,8 @@ def test_paper_protocol_freezes_the_other_gains_with_multi_transform(tmp_path):
 
 def test_adapt_tunes_its_numbers_with_their_own_scales_and_the_file_reproduces_them(tmp_path):
     from jaxemu.emulation.adaptation import TUNABLE
-    from tuning.loop import _adaptation_scales, split_tree, start_tree
+    from tuning.loop import split_tree, start_tree
+    from tuning.optim import adaptation_scales
     from tuning.loss import merged_numeric
     opts = {"reference": "spacecraft", "inversion": "coupled", "adapt": "parameters",
             "adapt_gains": {"tau_forget": 3.0, "r_span": 0.2}}
@@ -355,7 +392,7 @@ def test_adapt_tunes_its_numbers_with_their_own_scales_and_the_file_reproduces_t
     assert start["adapt_gains"]["tau_forget"] == 3.0          # from the configured options
     # scales: the adaptation numbers' own sizes, the gains' curvature scales left alone
     flat = jax.tree_util.tree_leaves(start)
-    scales = _adaptation_scales(start, np.full(len(flat), 1e4))
+    scales = adaptation_scales(start, np.full(len(flat), 1e4))
     assert sorted(scales[:3]) == sorted(start["adapt_gains"].values())
     assert np.all(scales[3:] == 1e4)
     # a tuned adapt_gains dict (the tuned fields) merges over the configured one (the rest)
@@ -395,7 +432,7 @@ def test_tradeoff_cli_refuses_a_file_not_tuned_for_position(tmp_path, capsys):
 
 # tiny feedback runs: two landings of 1 s (6|z0|/tf^2 <= 12), the default roll range
 TINY = ["--mode", "feedback", "--batch", "2", "--z0", "-2", "-1", "--tf", "1", "1",
-        "--no-progress"]
+        "--no-progress", "--scales", "fixed"]      # (no curvature program: not what is tested)
 # the default feedback gains meet these (height |GM| 9.85 dB, PM 39.6 deg, Ms 1.84, DM
 # 0.138 s; roll 21.4 dB, 89.9 deg, 1.15, 0.096 s), but the penalty asks 2 % to spare: its GM
 # term, (9.8 * 1.02 - 9.85 dB)^2, is the one non-zero term at the start gains

@@ -31,7 +31,7 @@ def _run(*args):
 LANDING_ARGV = ["--dims", "3", "--mode", "feedback", "--steps", "2", "--batch", "3", "--z0",
                 "-8", "-4", "--tf", "2", "3", "--phi0", "-0.3", "0.3", "--pitch0", "-0.3", "0.3",
                 "--robust", "cvar", "--alpha", "0.5", "--no-progress", "--checkpoint-every",
-                "1", "--no-report", "--catch-up", "3"]
+                "1", "--no-report", "--catch-up", "3", "--scales", "fixed"]
 
 
 @pytest.fixture(scope="module")
@@ -239,7 +239,7 @@ DIVERT_ARGV = ["--dims", "3", "--scenario", "divert", "--mode", "feedback", "--r
                "spacecraft", "--inversion", "coupled", "--track", "position", "--z0", "-12",
                "-6", "--tf", "4", "4", "--distance", "0", "6", "--steps", "3", "--batch", "2",
                "--lr", "0.001", "--no-progress", "--learned", "mlp", "--learned-width", "4",
-               "--learned-depth", "1", "--learned-lr", "0.01"]
+               "--learned-depth", "1", "--learned-lr", "0.01", "--scales", "fixed"]
 
 
 @pytest.fixture(scope="module")

@@ -18,9 +18,11 @@ from .kinds import KINDS, scenario_kind
 from .learned import check_learned_config
 from .loss import LossConfig
 
-__all__ = ["TuneConfig", "PROTOCOLS", "SCENARIOS"]
+__all__ = ["TuneConfig", "PROTOCOLS", "SCENARIOS", "SCALES"]
 
 PROTOCOLS = ("joint", "paper")
+#: How the optimiser scales the gains (TuneConfig.scales).
+SCALES = ("curvature", "fixed")
 SCENARIOS = tuple(k for k in KINDS if not k.endswith("3d"))   # --scenario (tuning.kinds)
 DIMS = (2, 3)
 
@@ -51,6 +53,9 @@ class TuneConfig:
     the network alone (the gains, lateral gains and adaptation numbers stay at their start).
     dims: 2 (the plane) or 3 (docs/3d.md: `Gains3D`, the 3-D kinds "landing3d" over
     `ranges3d` (`jaxemu.scenarios.landing3d.Ranges3D`) and "divert3d" over `divert_ranges3d`).
+    scales: how the gains are scaled for the optimiser: "curvature" (sqrt(L0 / |H_ii|) of the
+    loss at the start, one second-order program compiled and run) or "fixed" (each gain's
+    start value, `optim.gain_scales`: no such program; for short runs and quick checks).
     """
     mode: str = "paper"
     protocol: str = "joint"
@@ -80,8 +85,11 @@ class TuneConfig:
     dims: int = 2
     ranges3d: object = None
     divert_ranges3d: object = None
+    scales: str = "curvature"
 
     def __post_init__(self):
+        if self.scales not in SCALES:
+            raise ValueError(f"scales must be one of {SCALES}, got {self.scales!r}")
         if self.robust not in (None, "mean", "cvar"):
             raise ValueError(f"robust must be 'mean' or 'cvar', got {self.robust!r}")
         if not (isinstance(self.alpha, (int, float)) and 0 <= self.alpha < 1):
@@ -210,6 +218,8 @@ class TuneConfig:
         if self.dims == 2:          # a planar run's file stays as before the 3-D fields
             for k in ("dims", "ranges3d", "divert_ranges3d"):
                 d.pop(k)
+        if self.scales == "curvature":          # and as before the scales field
+            d.pop("scales")
         return d
 
     @classmethod

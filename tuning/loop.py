@@ -1,6 +1,9 @@
 """The tuning loop: Adam (optax, on the `Gains` pytree) on `jax.value_and_grad` of the loss
 through the whole closed loop, a guard that rejects failed steps, checkpoints in the gains
-file and bit-exact resume.
+file and bit-exact resume. The gains' scales (Adam works on gains / scales): the loss
+curvature's at the start, sqrt(L0 / |H_ii|) (`optim.curvature_scales`), or with
+TuneConfig.scales "fixed" each gain's start value (`optim.gain_scales`); on resume the
+checkpoint's.
 """
 from __future__ import annotations
 
@@ -17,15 +20,14 @@ import numpy as np
 import jaxemu as je
 from jaxemu.io.gainsfile import (GainsFileError, decode_tree, encode_tree, gains_payload,
                               read_gains_file, versions, write_json_atomic)
-
 from jaxemu.analysis.requirements import margin_penalty
 
 from .config import TuneConfig
 from .loss import batch_loss, merged_numeric
 from .learned import split_learned, start_network
-from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, all_finite, curvature_scales,
-                    from_params, guarded_step, hessian_diagonal, make_optimizer, step_size,
-                    to_theta, with_learned)
+from .optim import (ALL_MASK, D_MASK, PID_MASK, GuardState, adaptation_scales, all_finite,
+                    curvature_scales, from_params, gain_scales, guarded_step, hessian_diagonal,
+                    make_optimizer, step_size, to_theta, with_learned)
 
 __all__ = ["tune", "training_batch", "robust_batch", "start_tree", "split_tree"]
 
@@ -64,22 +66,6 @@ def split_tree(tree):
     if isinstance(tree, (je.Gains, je.Gains3D)):
         return tree, {}
     return tree["gains"], {k: v for k, v in tree.items() if k != "gains"}
-
-
-def _adaptation_scales(start, scales):
-    """The adaptation numbers' scales are their start values, not the loss curvature: on
-    nominal landings the adaptation barely acts, the curvature is near zero, and its scale
-    (sqrt(L0 / H_ii), thousands of rad/s for an observer bandwidth) would make one Adam step
-    move a bandwidth by orders of magnitude."""
-    if not isinstance(start, dict) or "adapt_gains" not in start:
-        return scales
-    scales = np.array(scales, float)
-    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(start)[0]]
-    leaves = jax.tree_util.tree_leaves(start)
-    for i, p in enumerate(paths):
-        if p.startswith("['adapt_gains']"):
-            scales[i] = abs(float(leaves[i]))
-    return scales
 
 
 def _hashed(options: dict) -> tuple:
@@ -293,12 +279,14 @@ def tune(cfg: TuneConfig, out: str, *, resume: bool = False, progress: bool = Tr
 
 
 def _scales(cfg, prev, out, start, train, params, controller, treedef):
-    """The gains' scales: the checkpoint's on resume, else the loss curvature's."""
+    """The gains' scales: the checkpoint's on resume, else cfg.scales' (module docstring)."""
     if prev is not None:
         if prev["schema_version"] < 2 or "checkpoint" not in prev:
             raise GainsFileError(f"--resume: {out} (schema_version {prev['schema_version']}) "
                                  f"holds no checkpoint this tuner can resume; start a new run")
         return np.asarray(prev["checkpoint"]["scales"], float)
+    if cfg.scales == "fixed":
+        return gain_scales(cfg.mode, start)   # the adaptation's: their start values too
     # the curvature of the tracking loss alone: the margin penalty is zero or dominant
     # at the start, and its curvature says nothing of the size of a gain's effect (and
     # under hessian_diagonal's vmap its expm/eig/lax.map solves would become batched
@@ -308,7 +296,7 @@ def _scales(cfg, prev, out, start, train, params, controller, treedef):
         None, start, cfg.mode,
         diag_fn=lambda v: _hessian_diagonal(v, train, params, controller, treedef=treedef,
                                             **st))
-    return _adaptation_scales(start, scales)
+    return adaptation_scales(start, scales)
 
 
 def _optimizers(cfg, stages, start, net):

@@ -26,7 +26,7 @@ import optax
 
 import jaxemu as je
 
-__all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "hessian_diagonal", "to_theta",
+__all__ = ["FALLBACK_SCALES", "gain_scales", "curvature_scales", "adaptation_scales", "hessian_diagonal", "to_theta",
            "from_theta", "make_optimizer", "flat", "step_size", "scale_step_size", "GuardState",
            "guarded_step", "PID_MASK", "D_MASK", "ALL_MASK", "all_finite", "with_learned",
            "from_params", "FALLBACK_SCALES_3D"]
@@ -60,11 +60,9 @@ def _fallback(mode: str, start):
     table = lambda g: FALLBACK_SCALES_3D if isinstance(g, je.Gains3D) else FALLBACK_SCALES
     if isinstance(start, (je.Gains, je.Gains3D)):
         return np.asarray(table(start)[mode], float)
-    parts = []
-    for k, v in start.items():
-        fb = table(v)[mode] if k == "gains" else v
-        parts.append(np.asarray(jax.tree_util.tree_leaves(fb), float))
-    return np.concatenate(parts)
+    # the same dict, so that its leaves come in the start's own order (tree_leaves sorts keys)
+    fb = {k: table(v)[mode] if k == "gains" else v for k, v in start.items()}
+    return np.asarray(jax.tree_util.tree_leaves(fb), float)
 
 
 def flat(tree) -> np.ndarray:
@@ -103,6 +101,22 @@ def curvature_scales(loss_of_gains, start, mode: str, diag_fn=None) -> np.ndarra
         w = np.sqrt(l0 / np.abs(diag))
     fb = gain_scales(mode, start)
     return np.where(np.isfinite(w) & (w > 0), w, fb)
+
+
+def adaptation_scales(start, scales):
+    """The adaptation numbers' scales are their start values, not the loss curvature: on
+    nominal landings the adaptation barely acts, the curvature is near zero, and its scale
+    (sqrt(L0 / H_ii), thousands of rad/s for an observer bandwidth) would make one Adam step
+    move a bandwidth by orders of magnitude."""
+    if not isinstance(start, dict) or "adapt_gains" not in start:
+        return scales
+    scales = np.array(scales, float)
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(start)[0]]
+    leaves = jax.tree_util.tree_leaves(start)
+    for i, p in enumerate(paths):
+        if p.startswith("['adapt_gains']"):
+            scales[i] = abs(float(leaves[i]))
+    return scales
 
 
 def to_theta(gains, scales):

@@ -23,7 +23,7 @@ from jaxemu.core.jsonio import check_output_paths, write_json_atomic
 from jaxemu.scenarios.landing3d import Ranges3D
 
 from .batches import default_ranges
-from .config import PROTOCOLS, TuneConfig
+from .config import PROTOCOLS, SCALES, TuneConfig
 from .loop import robust_batch, training_batch, tune
 from .loss import LossConfig
 from jaxemu.analysis.requirements import MarginRequirements
@@ -52,6 +52,10 @@ def _parser(suppress: bool = False) -> argparse.ArgumentParser:
     ap.add_argument("--grid", action="store_true", help="grid training batch (~batch points)")
     ap.add_argument("--lr", type=float, default=d(0.1), help="Adam learning rate (scaled gains)")
     ap.add_argument("--clip", type=float, default=d(1.0), help="gradient global-norm clip")
+    ap.add_argument("--scales", choices=SCALES, default=d("curvature"),
+                    help="the gains' scales for the optimiser: the loss curvature at the start "
+                         "(one second-order program), or fixed: each gain's start value (no "
+                         "such program; for short runs and quick checks)")
     ap.add_argument("--z0", type=float, nargs=2, metavar=("LO", "HI"),
                     help="initial z range [m] (negative: above ground); default per mode")
     ap.add_argument("--phi0", type=float, nargs=2, metavar=("LO", "HI"), help="initial roll [rad]")
@@ -235,7 +239,7 @@ def _config_from_args(a) -> TuneConfig:
                       margin_weight=a.margin_weight, scenario=a.scenario, model=model,
                       spread=a.spread, learned=a.learned, learned_width=a.learned_width,
                       learned_depth=a.learned_depth, learned_lr=a.learned_lr,
-                      freeze_gains=a.freeze_gains, dims=a.dims, **ranges)
+                      freeze_gains=a.freeze_gains, dims=a.dims, scales=a.scales, **ranges)
 
 
 #: What each configuration flag sets, for the --resume comparison.
@@ -270,6 +274,7 @@ _FLAG_FIELDS = {
     "learned": lambda c: c.learned, "learned_width": lambda c: c.learned_width,
     "learned_depth": lambda c: c.learned_depth, "learned_lr": lambda c: c.learned_lr,
     "freeze_gains": lambda c: c.freeze_gains, "dims": lambda c: c.dims,
+    "scales": lambda c: c.scales,
     "pitch0": lambda c: getattr(c.scenario_ranges, "pitch0", None),
     "distance": lambda c: getattr(c.scenario_ranges, "distance", None),
     "bearing": lambda c: getattr(c.scenario_ranges, "bearing", None),
