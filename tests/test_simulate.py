@@ -262,10 +262,12 @@ def test_streaming_errors_equal_tracking_errors_and_differentiate(x64, params, m
     # streaming_errors with checkpoint=37
     full_e = lambda g: je.tracking_errors(je.simulate(tr, g, params, mode=mode))
     st_e = lambda g, c: je.streaming_errors(tr, g, params, mode=mode, checkpoint=c)
-    vg_full = jax.jit(jax.value_and_grad(lambda g: (jnp.sum(full_e(g).rms_ez ** 2), full_e(g)),
-                                         has_aux=True))
-    vg_st = jax.jit(jax.value_and_grad(lambda g, c: (jnp.sum(st_e(g, c).mse_ez), st_e(g, c)),
-                                       has_aux=True), static_argnums=1)
+    with_aux = lambda e, v: (v, e)                  # one rollout per program, traced once
+    vg_full = jax.jit(jax.value_and_grad(
+        lambda g: (lambda e: with_aux(e, jnp.sum(e.rms_ez ** 2)))(full_e(g)), has_aux=True))
+    vg_st = jax.jit(jax.value_and_grad(
+        lambda g, c: (lambda e: with_aux(e, jnp.sum(e.mse_ez)))(st_e(g, c)), has_aux=True),
+        static_argnums=1)
     (_, full), ga = vg_full(g)
     (_, st), gb = vg_st(g, None)
     (_, st37), gc = vg_st(g, 37)
