@@ -93,6 +93,15 @@ def loop_plant(loop: str, params: Params, *, dt: float = 0.01, x_h=None, sticks=
     return Ad, Bd, C
 
 
+# one compiled program per loop and dt for the NumPy executors (`loop_margins`,
+# `loop_transfer_function`): run eagerly, the linearisation and the ZOH were ~130 small
+# compiled operations, 7 s at a process's first margins (measured)
+_plant_jit = jax.jit(lambda loop, params, dt, x_h, sticks: loop_plant(
+    loop, params, dt=dt, x_h=x_h, sticks=sticks), static_argnums=(0, 2))
+_closed_jit = jax.jit(lambda gains, loop, params, dt, plant: closed_loop_matrix(
+    gains, loop, params, dt=dt, plant=plant), static_argnums=(1, 3))
+
+
 def pid_gains(gains: Gains, loop: str):
     """(k, kd, ki) of the loop's PID (Eq. 11 for height, Eq. 12 for roll; in 3-D the pitch
     and yaw channels' of `Gains3D`)."""
@@ -140,7 +149,8 @@ def closed_loop_matrix(gains: Gains, loop: str, params: Params, *, dt: float = 0
 def loop_transfer_function(gains: Gains, loop: str, params: Params, *, dt: float = 0.01):
     """(num, den) of L(z) in powers of z, highest first (for python-control / scipy peers)."""
     import scipy.signal
-    Ad, Bd, C = (np.asarray(v, float) for v in loop_plant(loop, params, dt=dt))
+    _check_loop(loop)
+    Ad, Bd, C = (np.asarray(v, float) for v in _plant_jit(loop, params, float(dt), None, None))
     num_p, den_p = scipy.signal.ss2tf(Ad, Bd, C, np.zeros((1, 1)))
     k, kd, ki = (float(v) for v in pid_gains(gains, loop))
     # C(z) = (k + kd/dt + ki dt) - (k + 2 kd/dt) z^-1 + kd/dt z^-2, over (1 - z^-1)
@@ -174,10 +184,10 @@ def loop_margins(gains: Gains, loop: str, params: Params, *, dt: float = 0.01, x
     refined to machine precision by root finding. Keys: gain_margin_db, phase_margin_deg,
     disk_alpha, disk_gain_range, disk_phase_deg, delay_margin_s, gain_crossover_rad_s,
     phase_crossover_rad_s, ms, stable, closed_loop_poles (infinite values as float inf)."""
-    plant = tuple(np.asarray(v, float) for v in loop_plant(loop, params, dt=dt, x_h=x_h,
-                                                            sticks=sticks))
+    _check_loop(loop)
+    plant = tuple(np.asarray(v, float) for v in _plant_jit(loop, params, float(dt), x_h, sticks))
     g = type(gains)(*(float(v) for v in gains))
-    M = np.asarray(closed_loop_matrix(g, loop, params, dt=dt, plant=plant), float)
+    M = np.asarray(_closed_jit(g, loop, params, float(dt), plant), float)
     if pid_gains(g, loop)[2] == 0.0:
         # ki = 0: the PID's integral state feeds nothing (its column is ki Bd = 0), so its
         # eigenvalue 1 is no pole of the loop (neither the stick nor the output sees it);
