@@ -409,6 +409,23 @@ def test_a_measured_trim_removes_a_pure_trim_mismatch_exactly(adapt):
                                offset, rtol=1e-9)
 
 
+@pytest.mark.parametrize("name", sorted(_OFF_PLANTS))
+def test_the_parameter_estimator_started_on_the_measured_hover_flies_the_drawn_plants_better(
+        name):
+    # the Monte-Carlo tail's plants (docs/learned.md: act_a0 -8 %, m_h -9 %, c_atm +2.6 %), a
+    # level landing, adapt="parameters": started on the hover's equation the estimator has the
+    # trim from t_0 (measured: 0.36x, 0.32x, 0.35x the model's trim's max|e_z|). (A pure g_h
+    # change is not: the estimator's parameters cannot hold it without moving the stick
+    # effectiveness too, and there the start helps nothing.)
+    traj = je.landing_trajectory(-100.0, 0.0, 10.0)
+    err = {}
+    for trim in ("model", "measured"):
+        r = je.simulate(traj, G, _OFF_PLANTS[name], model=P, adapt="parameters", trim=trim,
+                        **OPTS)
+        err[trim] = np.abs(np.asarray(r.z_h) - np.asarray(r.z_s)).max()
+    assert err["measured"] < 0.5 * err["model"], err
+
+
 def test_a_measured_trim_on_the_nominal_plant_changes_nothing_without_adaptation():
     traj = je.landing_trajectory(-120.0, 0.3, 12.0)
     a = je.simulate(traj, G, P, trim="measured", **OPTS)

@@ -72,7 +72,7 @@ ROWS = [
     ("tune", "--spread identified --out g.json", r"--spread identified .*needs --robust"),
     ("tune", "--trim hover --out g.json", r"invalid choice: 'hover'"),
     ("tune", "--dims 3 --reference spacecraft --trim measured --steps 1 --batch 2 --out g.json",
-     r"trim='measured' is not available in 3-D"),
+     r"--trim measured is not available with --dims 3"),
     ("margins", "{G} --json {X}/m.json", r"--json .*afile is a file"),
     ("margins", "{G} --plot {X}/m.png", r"--plot .*afile is a file"),
     ("margins", "{G} --plot-time {X}/t.png --along -100 0 10", r"--plot-time .*afile"),

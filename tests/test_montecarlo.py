@@ -58,6 +58,24 @@ def test_zero_spread_reproduces_simulate(x64):
             float(np.min(np.minimum(ro.f1, ro.f2)[ro.valid[1:]])), rel=1e-12)
 
 
+def test_a_measured_trim_reaches_every_drawn_plant(x64):
+    # m_h drawn alone (no gusts): with trim="measured" each scenario flies as `simulate` of the
+    # same landing on its drawn plant with the option, and unlike the run without it
+    only_m = SHORT.replace(c_atm=0.0, z_w=0.0, k12=0.0, k13=0.0, act_a0=0.0, gust_w=0.0,
+                           gust_v=0.0)
+    kw = dict(mode="feedback", reference="spacecraft", inversion="coupled")
+    r = monte_carlo(jax.random.PRNGKey(4), 2, G, dist=only_m, trim="measured", **kw)
+    assert r.info["trim"] == "measured"
+    p = je.paper_params()
+    for i in range(2):
+        tr = je.landing_trajectory(r.inputs["z0"][i], r.inputs["phi0"][i], r.inputs["tf"][i])
+        plant = p.replace(m_h=float(r.inputs["m_h"][i]))
+        fly = lambda trim: je.tracking_errors(je.simulate(
+            tr, G, plant, model=p, n_steps=r.info["steps"], trim=trim, **kw)).max_ez
+        assert r.metrics["max_ez"][i] == pytest.approx(float(fly("measured")), rel=1e-12)
+        assert abs(r.metrics["max_ez"][i] - float(fly("model"))) > 1e-4
+
+
 def test_uncertainty_and_gusts_change_the_error():
     nominal = SHORT.replace(c_atm=0.0, m_h=0.0, z_w=0.0, k12=0.0, k13=0.0, act_a0=0.0,
                             gust_w=0.0, gust_v=0.0)

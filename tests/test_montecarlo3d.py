@@ -251,14 +251,16 @@ def test_cli_refuses_planar_only_flags_on_a_3d_file(tmp_path, capsys, gains3d_fi
     assert err.startswith(f"error: {named} is planar only") and err.count("\n") == 1
 
 
-def test_cli_refuses_a_3d_file_with_a_planar_only_option(tmp_path, capsys):
+@pytest.mark.parametrize("option", [{"adapt": "disturbance"}, {"trim": "measured"}])
+def test_cli_refuses_a_3d_file_with_a_planar_only_option(tmp_path, capsys, option):
     path = tmp_path / "g.json"
     with open(path, "w") as f:
-        json.dump({"mode": "feedback", "dims": 3, "options": {"adapt": "disturbance"},
+        json.dump({"mode": "feedback", "dims": 3, "options": option,
                    "gains": dict(zip(je.Gains3D._fields, map(float, G3)))}, f)
     out = tmp_path / "mc.json"
     rc, _, err = _mc_here(["--n", "8", "--gains", str(path), "--json", str(out)], capsys)
-    assert rc == 2 and "option 'adapt', planar only" in err and not out.exists()
+    (name,) = option
+    assert rc == 2 and f"option '{name}', planar only" in err and not out.exists()
 
 
 # ------------------------------------------------------------------- 3-D divert landings

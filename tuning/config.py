@@ -158,7 +158,8 @@ class TuneConfig:
         lacking = {"protocol 'paper' (its trial 1 is planar)": self.protocol != "joint",
                    "--spread identified (its covariance holds planar constants only)":
                        self.robust is not None and self.spread == "identified",
-                   "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none"}
+                   "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none",
+                   "--trim measured": {**je.OPTIONS, **self.options}["trim"] != "model"}
         for what, given in lacking.items():
             if given:
                 raise ValueError(f"{what} is not available with --dims 3 yet (docs/3d.md)")

@@ -193,9 +193,10 @@ def _refuse_planar_only(a, opts: dict) -> None:
         if given:
             raise ValueError(f"{flag} is planar only: Monte-Carlo of a 3-D gains file "
                              f"({a.gains}) does not have it (docs/3d.md)")
-    if opts.get("adapt", "none") != "none":
-        raise ValueError(f"the gains file {a.gains} has option 'adapt', planar only: a 3-D "
-                         "Monte-Carlo does not have it (docs/3d.md)")
+    for k, default in (("adapt", "none"), ("trim", "model")):
+        if opts.get(k, default) != default:
+            raise ValueError(f"the gains file {a.gains} has option '{k}', planar only: a 3-D "
+                             "Monte-Carlo does not have it (docs/3d.md)")
 
 
 def _gains_json(gains) -> dict:
