@@ -153,13 +153,14 @@ def test_monte_carlo_flies_it_as_simulate_does(x64, dims):
     g = je.default_gains_3d("feedback") if dims == 3 else je.default_gains("feedback")
     p, kw = je.paper_params(), dict(mode="feedback", reference="spacecraft", catch_up=5)
     r = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **kw)
-    r0 = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **{**kw, "catch_up": 0})
     assert r.info["catch_up"] == 5
     for i in range(2):
         inp = {k: float(r.inputs[k][i]) for k in ("z0", "phi0", "tf")}
         tr = (je.landing_trajectory_3d(inp["z0"], inp["phi0"], float(r.inputs["pitch0"][i]),
                                        inp["tf"]) if dims == 3
               else je.landing_trajectory(inp["z0"], inp["phi0"], inp["tf"]))
-        e = je.tracking_errors(je.simulate(tr, g, p, n_steps=r.info["steps"], **kw))
-        assert float(r.metrics["max_ez"][i]) == pytest.approx(float(e.max_ez), rel=1e-12)
-        assert abs(float(r0.metrics["max_ez"][i]) - float(e.max_ez)) > 1e-4
+        fly = lambda n: float(je.tracking_errors(je.simulate(
+            tr, g, p, n_steps=r.info["steps"], **{**kw, "catch_up": n})).max_ez)
+        assert float(r.metrics["max_ez"][i]) == pytest.approx(fly(5), rel=1e-12)
+        # (the run without: one `simulate` program where a second Monte-Carlo one was)
+        assert abs(float(r.metrics["max_ez"][i]) - fly(0)) > 1e-4
