@@ -380,7 +380,7 @@ def test_the_measured_trim_stick_holds_the_plants_level_hover(name):
     # closed form, section 3 written out: the actuator at rest under the stick sits at
     # theta = act_b0 delta / act_a0, and there the rotor thrust k_nl (c^3/3 theta - c^2/2)
     # carries m_h g_h
-    from jaxemu.emulation.adaptation import trim_stick
+    from jaxemu.plants.helicopter import trim_stick
     p = _OFF_PLANTS[name]
     theta = p.act_b0 * float(trim_stick(p)) / p.act_a0
     thrust = p.k_nl * (p.c_atm**3 / 3 * theta - p.c_atm**2 / 2)
@@ -403,7 +403,7 @@ def test_a_measured_trim_removes_a_pure_trim_mismatch_exactly(adapt):
     gap = np.abs(np.asarray(measured.z_h) - np.asarray(nominal.z_h)).max()
     miss = np.abs(np.asarray(model.z_h) - np.asarray(nominal.z_h)).max()
     assert gap <= 1e-12 and miss > 0.01, (gap, miss)           # measured: gap 3e-14, miss 0.02-0.04
-    from jaxemu.emulation.adaptation import trim_stick
+    from jaxemu.plants.helicopter import trim_stick
     offset = float(trim_stick(heavy) - trim_stick(P))
     np.testing.assert_allclose(np.asarray(measured.delta_coll) - np.asarray(nominal.delta_coll),
                                offset, rtol=1e-9)
@@ -439,7 +439,8 @@ def test_the_parameter_estimator_starts_on_the_measured_hover(name):
     # the start estimates r0 satisfy the hover's equation g = psi0 . r (within the prior's
     # pull, Q / (w |psi0|^2) ~ 1e-4), so the adapted model's own trim stick (closed form:
     # act_a0 theta_hover(r) / act_b0(r), written out here) is the measured one
-    from jaxemu.emulation.adaptation import adapt_init, trim_stick
+    from jaxemu.emulation.adaptation import adapt_init
+    from jaxemu.plants.helicopter import trim_stick
     p = _OFF_PLANTS[name]
     x0 = HelicopterState(h=jnp.float64(100.0), v=0.0, phi=0.3, p=0.0, theta0=0.1, dtheta0=0.0,
                          y=0.0, v_y=0.0)

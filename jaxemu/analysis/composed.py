@@ -41,7 +41,7 @@ import numpy as np
 from ..emulation.adaptation import converged_at_rest
 from ..control.controller import LoopPoint, TrajectoryController, closed_loop_field
 from ..emulation.emulator import Gains
-from ..plants.helicopter import HelicopterState, Sticks, helicopter_step
+from ..plants.helicopter import HelicopterState, Sticks, helicopter_step, trim_stick
 from ..core.options import Options
 from ..core.params import Params
 from ..plants.spacecraft import SpacecraftState
@@ -102,7 +102,7 @@ def _composed_loop(gains, params, options, point, *, loop, dt, h0, hold):
     ctrl = TrajectoryController(hover)
     x_s = SpacecraftState(z + h0, z, z, z, z, z)
     f = 0.5 * params.m_s * params.g_s + z
-    trim = params.act_a0 * params.theta_hover / params.act_b0 + z
+    trim = trim_stick(params) + z
     x_h = HelicopterState(z + h0, z, z, z, params.theta_hover + z, z, z, z)
     if point is None:
         s0 = law.init(x_s, x_h, params)

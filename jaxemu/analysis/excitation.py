@@ -23,7 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.flightlog import FlightLog
-from ..plants.helicopter import HelicopterState, Sticks, helicopter_dynamics, helicopter_init
+from ..plants.helicopter import (HelicopterState, Sticks, helicopter_dynamics, helicopter_init,
+                                 trim_stick)
 from ..core.integrate import rk4_step
 from ..core.params import Params
 
@@ -94,7 +95,7 @@ def synthesize_flight(params: Params, *, seconds: float = 60.0, rate: float = 50
         t = log_times(seconds, rate, jitter, k_t)
         ex_c, ex_r = excitation.sticks(t, k_ex)
         M, h = hold_intervals(t, dt)
-        trim = float(params.act_a0 * params.theta_hover / params.act_b0)
+        trim = float(trim_stick(params))
 
         def sample(carry, inp):
             x, integ = carry

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..plants.helicopter import HelicopterState, Sticks, helicopter_dynamics
+from ..plants.helicopter import HelicopterState, Sticks, helicopter_dynamics, trim_stick
 from ..core.integrate import rk4_step
 from ..core.params import Params
 from ..plants.spacecraft import SpacecraftState, spacecraft_dynamics
@@ -65,7 +65,7 @@ def hover_trim(plant: str, params: Params):
     z = jnp.zeros((), dt)
     if plant == "helicopter":
         x = HelicopterState(z, z, z, z, params.theta_hover + z, z, z, z)
-        return x, Sticks(params.act_a0 * params.theta_hover / params.act_b0 + z, z)
+        return x, Sticks(trim_stick(params) + z, z)
     half = 0.5 * params.m_s * params.g_s + z
     return SpacecraftState(z, z, z, z, z, z), (half, half)
 

@@ -76,7 +76,7 @@ ADAPTS = ("none", "disturbance", "parameters")
 #: Where the emulator's collective trim comes from (beyond the model contract, docs/model.md
 #: section 16.3): "model" (the model contract's: the inversion of the emulator's model) or
 #: "measured" (the collective stick that held the helicopter's hover before the start, which
-#: the testbed reads; `jaxemu.emulation.adaptation.trim_stick`).
+#: the testbed reads; `jaxemu.plants.helicopter.trim_stick`).
 TRIMS = ("model", "measured")
 
 

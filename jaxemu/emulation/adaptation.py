@@ -45,14 +45,14 @@ import jax
 import jax.numpy as jnp
 
 from ..core import linsolve
-from ..plants.helicopter import rotor_thrust
+from ..plants.helicopter import rotor_thrust, trim_stick
 from ..core.integrate import rk4_step
 from ..core.params import Params
 from ..core.options import ADAPTS, DEFAULT_ADAPT, AdaptGains, as_adapt_gains
 
 __all__ = ["ADAPTS", "AdaptGains", "DEFAULT_ADAPT", "AdaptState", "adapt_init", "adapt_step",
            "adapt_record", "adapted_model", "as_adapt_gains", "TUNABLE", "regressor",
-           "converged_at_rest", "trim_stick", "trim_offset"]
+           "converged_at_rest", "trim_offset"]
 
 #: The adaptation numbers the tuner fits, per mode.
 TUNABLE = {"disturbance": ("omega_h", "omega_phi"),
@@ -71,12 +71,6 @@ class AdaptState(NamedTuple):
     last: Any        # (4,) the previous step's applied sticks and measured h, phi
     started: Any     # False before step 0 (nothing to propagate yet)
     at_bound: Any    # an estimate is held at its bound (this step)
-
-
-def trim_stick(p: Params):
-    """The collective stick [rad] that holds a level hover of the helicopter of `p`:
-    act_a0 theta_hover / act_b0 (section 3's actuator at rest at theta_hover)."""
-    return p.act_a0 * p.theta_hover / p.act_b0
 
 
 def trim_offset(trim, model: Params):
@@ -110,15 +104,12 @@ def adapt_init(x_h0, model: Params, g: AdaptGains, adapt: str = "parameters",
         d_h = -(rotor_thrust(theta_m, model) / model.m_h - model.g_h)
         obs_h = obs_h.at[2].set(jnp.clip(d_h, -g.d_max, g.d_max))
     if trim is not None and adapt == "parameters":
-        A0 = model.k_nl * model.c_atm**3 / (3 * model.m_h)
-        B0 = model.k_nl * model.c_atm**2 / (2 * model.m_h)
+        A0, B0 = _heave_coefficients(model)
         psi0 = jnp.stack([A0 * theta_m, -B0 + z, z])
         w = 1.0 / (1.0 - jnp.exp(-dt / g.tau_forget))
         R = w * jnp.outer(psi0, psi0)
         b = w * psi0 * model.g_h
-        Q = (g.sigma_e**2 / g.p0) * jnp.eye(3, dtype=ft)
-        r = jnp.clip(linsolve.solve(R + Q, b + Q @ jnp.ones(3, ft)), 1.0 - g.r_span,
-                     1.0 + g.r_span)
+        r = jnp.clip(_posterior(R, b, g), 1.0 - g.r_span, 1.0 + g.r_span)
     return AdaptState(
         theta=jnp.stack([theta_m, z]),
         obs_h=obs_h, obs_phi=jnp.stack([x_h0.phi + z, z, z]),
@@ -179,11 +170,23 @@ def _propagate(state: AdaptState, adapt: str, g: AdaptGains, model: Params, h, p
     return state._replace(theta=theta, obs_h=obs_h, obs_phi=obs_phi, filt=filt)
 
 
+def _heave_coefficients(model: Params):
+    """(A0, B0) = (k_nl c^3 / (3 m_h), k_nl c^2 / (2 m_h)) of the regression (module docstring)."""
+    return (model.k_nl * model.c_atm**3 / (3 * model.m_h),
+            model.k_nl * model.c_atm**2 / (2 * model.m_h))
+
+
+def _posterior(R, b, g: AdaptGains):
+    """r = (R + Q)^-1 (b + Q 1), Q = (sigma_e^2 / p0) I: the estimate the information (R, b)
+    and the prior give (module docstring; no LAPACK)."""
+    Q = (g.sigma_e**2 / g.p0) * jnp.eye(3, dtype=b.dtype)
+    return linsolve.solve(R + Q, b + Q @ jnp.ones(3, b.dtype))
+
+
 def regressor(state: AdaptState, model: Params):
     """psi = (A0 F[theta_m cos phi], -B0 F[cos phi], z_w F[s h]) of the nominal model (module
     docstring)."""
-    A0 = model.k_nl * model.c_atm**3 / (3 * model.m_h)
-    B0 = model.k_nl * model.c_atm**2 / (2 * model.m_h)
+    A0, B0 = _heave_coefficients(model)
     f = state.filt
     return jnp.stack([A0 * f[2], -B0 * f[4], model.z_w * f[1]])
 
@@ -231,8 +234,7 @@ def adapt_step(state: AdaptState, adapt: str, g: AdaptGains, model: Params, h_me
     rich = (v >= g.r_min * (m @ m)) & state.started
     R_new = lam * state.R + jnp.outer(psi, psi)
     b_new = lam * state.b + psi * y
-    Q = (g.sigma_e**2 / g.p0) * jnp.eye(3, dtype=psi.dtype)
-    r_new = linsolve.solve(R_new + Q, b_new + Q @ jnp.ones(3, psi.dtype))   # no LAPACK
+    r_new = _posterior(R_new, b_new, g)
     r = jnp.where(rich, r_new, state.r)
     R = jnp.where(rich, R_new, state.R)
     b = jnp.where(rich, b_new, state.b)

@@ -33,7 +33,7 @@ adaptation's corrections. 0 (the default) leaves the
 step as it was.
 
 trim="measured" (beyond the paper, docs/model.md section 16.3): the emulator reads the collective
-stick that held the helicopter's level hover before the start (`adaptation.trim_stick` of the
+stick that held the helicopter's level hover before the start (`jaxemu.plants.helicopter.trim_stick` of the
 plants' `params`: the one number of the plant it is given) instead of assuming its model's.
 With adapt="none" the reference collective is offset by the difference (with the adaptation's
 corrections); "disturbance" and "parameters" start their estimators from that hover
@@ -50,7 +50,8 @@ from ..core.options import (DEFAULT_ADAPT, DEFAULT_LATERAL, AdaptGains, LateralG
 from ..core.params import Params, validate_params
 from ..plants.helicopter import HelicopterState
 from ..plants.spacecraft import SpacecraftState, spacecraft_acceleration_z
-from .adaptation import adapt_init, adapt_record, adapt_step, trim_offset, trim_stick
+from ..plants.helicopter import trim_stick
+from .adaptation import adapt_init, adapt_record, adapt_step, trim_offset
 from .catchup import catch_up_init, catch_up_step
 from .emulator import EmulatorState, advance_integral, emulator_init, pid_init, pid_step
 from .inversion import (actuator_inverse, desired_theta, field_theta, position_reference_sticks,

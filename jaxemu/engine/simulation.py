@@ -181,7 +181,7 @@ def simulate(traj: Trajectory, gains: Gains, params: Params, *, dt: float = OPTI
         onto the state the inversion assumes; 0 (default): none. Both tracks, planar and 3-D.
       trim: the emulator's collective trim (beyond the model contract, docs/model.md section
         16.3): "model" (default: its model's) or "measured" (the stick that held the
-        helicopter's hover before the start, `jaxemu.emulation.adaptation.trim_stick` of
+        helicopter's hover before the start, `jaxemu.plants.helicopter.trim_stick` of
         `params`); with adapt="none" an offset of the reference collective, with an
         adaptation the estimator's start. Planar only.
     Returns the observer's result; `status` and `first_failure` report a failed rollout.

@@ -16,8 +16,8 @@ from ..core.integrate import rk4_step
 from ..core.params import Params
 
 __all__ = ["HelicopterState", "Sticks", "Wind", "HelicopterInput", "helicopter_dynamics",
-           "helicopter_init", "rotor_thrust", "helicopter_step", "transfer_functions",
-           "Helicopter"]
+           "helicopter_init", "rotor_thrust", "trim_stick", "helicopter_step",
+           "transfer_functions", "Helicopter"]
 
 
 class HelicopterState(NamedTuple):
@@ -59,6 +59,12 @@ def rotor_thrust(theta0, params: Params):
     """Eq. 7, 2nd line: Gamma = k_nl (c^3/3 theta0 - c^2/2) [N]."""
     c = params.c_atm
     return params.k_nl * (c**3 / 3.0 * theta0 - c**2 / 2.0)
+
+
+def trim_stick(params: Params):
+    """The collective stick [rad] that holds a level hover: act_a0 theta_hover / act_b0
+    (Eq. 7's actuator at rest at theta_hover, where Gamma = m_h g_h)."""
+    return params.act_a0 * params.theta_hover / params.act_b0
 
 
 def helicopter_dynamics(x: HelicopterState, u, params: Params) -> HelicopterState:
