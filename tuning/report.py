@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 
 import numpy as np
 
@@ -199,7 +200,9 @@ def plot_loss(history, path: str, title: str, stage_break: int | None = None,
         ax.axvline(stage_break, color="k", ls=":", label="stage 2: D, D1 on the batch")
     ax.set_xlabel("optimiser step")
     ax.set_ylabel("loss (time-averaged normalised squared error)")
-    ax.set_title(title, fontsize=10)
+    # long option lists (adaptation, trim, a network) would run past the figure's edge
+    ax.set_title("\n".join(textwrap.fill(line, 80) for line in title.splitlines()),
+                 fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     return save_figure(plt, fig, path, "")
