@@ -94,7 +94,7 @@ def synthesize_flight(params: Params, *, seconds: float = 60.0, rate: float = 50
     with jax.enable_x64(True):
         t = log_times(seconds, rate, jitter, k_t)
         ex_c, ex_r = excitation.sticks(t, k_ex)
-        M, h = hold_intervals(t, dt)
+        _, h = hold_intervals(t, dt)
         trim = float(trim_stick(params))
 
         def sample(carry, inp):
@@ -105,9 +105,8 @@ def synthesize_flight(params: Params, *, seconds: float = 60.0, rate: float = 50
             phi_ref = -0.02 * x.y - 0.05 * x.v_y
             roll = 1.0 * (phi_ref - x.phi) - 0.2 * x.p + e_r
             u = Sticks(coll, roll)
-            xn = x
-            for j in range(M):
-                xn = rk4_step(helicopter_dynamics, xn, u, params, hk[j])
+            xn, _ = jax.lax.scan(lambda xj, hj: (rk4_step(helicopter_dynamics, xj, u, params,
+                                                          hj), None), x, hk)
             return (xn, integ + e * jnp.sum(hk)), (x, coll, roll)
 
         x0 = helicopter_init(jnp.asarray(h0), jnp.asarray(0.0), params)
