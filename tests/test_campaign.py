@@ -1,5 +1,5 @@
 """Monte-Carlo campaigns: chunk files, resumption after SIGKILL, damaged chunks, refused
-directories, and 1, 2 and 4 processes joined by jax.distributed giving identical results."""
+directories, and 1, 2 and 3 processes joined by jax.distributed giving identical results."""
 import contextlib
 import json
 import os
@@ -48,20 +48,22 @@ def _summary(path):
     return d["summary"], d["worst"]
 
 
-def test_one_two_and_four_processes_give_identical_results(tmp_path, capsys):
-    plain = _mc_here(ARGS + ["--json", str(tmp_path / "plain.json")], capsys)
+def test_one_two_and_three_processes_give_identical_results(tmp_path, capsys):
+    """One process (this one, as a campaign), and 2 and 3 launched processes joined by
+    jax.distributed (3 share the 4 chunks unevenly): the same summary, every chunk's metrics
+    bit for bit."""
+    one = str(tmp_path / "c1")
+    plain = _mc_here(ARGS + ["--campaign", one, "--json", str(tmp_path / "plain.json")], capsys)
     assert plain.returncode == 0, plain.stderr[-2000:]
     ref = _summary(tmp_path / "plain.json")
-    metrics = {}
-    for n in (1, 2, 4):
+    metrics = {1: _results(one)}
+    for n in (2, 3):
         d, out = str(tmp_path / f"c{n}"), str(tmp_path / f"c{n}.json")
         r = _launch(n, ARGS + ["--campaign", d, "--json", out])
         assert r.returncode == 0, r.stderr[-3000:]
         assert _summary(out) == ref, n                 # summary, counts and worst: identical
         metrics[n] = _results(d)
-        if n > 1:
-            assert f"[process {n - 1}] chunk" in r.stderr       # the others did compute
-    for n in (2, 4):
+        assert f"[process {n - 1}] chunk" in r.stderr           # the others did compute
         for k in metrics[1]:
             np.testing.assert_array_equal(metrics[n][k], metrics[1][k], err_msg=k)
 

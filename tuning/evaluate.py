@@ -68,17 +68,19 @@ def _take(cases, cols, sl):
     return kind_of(cases).from_columns({k: v[sl] for k, v in cols.items()})
 
 
-def _split(options: dict, gains, cases):
+def _split(options: dict, gains, cases, keep_untrained: bool = False):
     """(hashable static options, numeric options as leaves, network) of `_opts(options)`: one
     compiled program serves every gains set, constants, numeric option and network of the
     same structure (the tuner's report evaluates its start and tuned gains with one). The
     eager checks `simulate` makes on concrete values run here, before the jit: finite gains,
-    a network of the cases' dimension."""
+    a network of the cases' dimension. An untrained network is dropped, as `simulate` drops
+    it, unless `keep_untrained` (it then stays in the program: its correction is exactly 0.0,
+    and the program is the trained network's)."""
     check_finite(gains, "gains")
     opts = _opts(options)
     learned = opts.pop("learned", None)
     # as simulate: an untrained one dropped, another dimension's refused
-    learned = checked_learned(learned, elide=True, dims=scenario_dims(cases))
+    learned = checked_learned(learned, elide=not keep_untrained, dims=scenario_dims(cases))
     o = Options.make(**opts)
     static = tuple((k, getattr(o, k)) for k in STATIC_OPTIONS)
     return static, {k: getattr(o, k) for k in NUMERIC_OPTIONS}, learned
@@ -99,12 +101,15 @@ def _case_errors(tr, gains, params, numeric, learned, *, mode, n, static):
 
 
 def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
-                   params: je.Params | None = None, chunk: int = 512) -> dict:
+                   params: je.Params | None = None, chunk: int = 512,
+                   keep_untrained: bool = False) -> dict:
     """Per-case errors as NumPy arrays (CASE_KEYS, "diverged", and LANDING_KEYS for divert
     landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
-    scenario columns."""
+    scenario columns. `keep_untrained`: fly an untrained network in the program rather than
+    drop it (the same numbers; the tuner's report evaluates its start gains, with the run's
+    untrained network, in the tuned gains' program)."""
     params = je.paper_params() if params is None else je.validate_params(params)
-    static, numeric, learned = _split(options, gains, cases)
+    static, numeric, learned = _split(options, gains, cases, keep_untrained)
     n = je.n_steps_for(cases.tf, dict(static)["dt"])
     cols = _columns(cases)
     m = len(cols["z0"])

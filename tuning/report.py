@@ -30,10 +30,18 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
     nt = len(cols[0]["z0"])                 # one batch: one compiled program per gain set
     opts = {"start": cfg.options, "tuned": cfg.options if tuned_options is None
             else tuned_options}
+    net = opts["tuned"].get("learned")
+    if net is not None and opts["start"].get("learned") is None:
+        # the start gains fly the tuned network's structure untrained (its correction 0.0):
+        # one compiled program for both gain sets
+        from jaxemu.emulation.learned import as_learned, untrained
+        opts["start"] = {**opts["start"], "learned": untrained(as_learned(net))}
     out, worst, roll = {}, None, {}
     for name, g in (("start", start), ("tuned", tuned)):
         out[name] = {}
-        res_both = evaluate_cases(g, both, mode=cfg.mode, options=opts[name], params=params)
+        # the untrained start network kept: the start and tuned gains share one program
+        res_both = evaluate_cases(g, both, mode=cfg.mode, options=opts[name], params=params,
+                                  keep_untrained=True)
         for set_name, sl in (("train", slice(0, nt)), ("heldout", slice(nt, None))):
             res = {k: v[sl] for k, v in res_both.items()}
             out[name][set_name] = summarise(res)

@@ -38,7 +38,7 @@ from .learned3d import SPATIAL_LEARNED, heave_scales, spatial_scales
 __all__ = ["LearnedFeedforward", "Dense", "ACTIVATIONS", "PLANAR_FEATURES", "PLANAR_CHANNELS",
            "planar_scales", "planar_features", "as_learned", "check_learned",
            "describe_options", "elide_untrained", "PLANAR_LEARNED", "planar_learned",
-           "LAYER_LEARNED", "layer_learned"]
+           "LAYER_LEARNED", "layer_learned", "untrained"]
 
 #: Hidden-layer activations by name (the JSON form records the name).
 ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "softplus": jax.nn.softplus,
@@ -339,6 +339,15 @@ def elide_untrained(net):
     if any(isinstance(x, jax.core.Tracer) for x in leaves):
         return net
     return None if all(not np.any(np.asarray(x)) for x in leaves) else net
+
+
+def untrained(net):
+    """`net` with its last layer zero (weights and bias): its correction is exactly 0.0, its
+    structure `net`'s (so a program compiled for it also flies `net`; `elide_untrained`
+    drops it where the program without a network is wanted)."""
+    last = net.layers[-1]
+    zero = Dense(jnp.zeros_like(last.weight), jnp.zeros_like(last.bias))
+    return eqx.tree_at(lambda n: n.layers[-1], net, zero)
 
 
 def planar_scales(model) -> tuple:
