@@ -258,8 +258,9 @@ def test_streaming_errors_equal_tracking_errors_and_differentiate(x64, params, m
     tr = je.landing_trajectory(np.array([-15.0, -25.0]), np.array([0.3, -0.2]), np.array([3.0, 2.5]))
     g = GRAD_CASES[mode]
     # each path's errors and the gradient of its loss from one program (value_and_grad with
-    # the errors as aux): the stored rollout's tracking_errors, streaming_errors, and
-    # streaming_errors with checkpoint=37
+    # the errors as aux): the stored rollout's tracking_errors, streaming_errors, and (one
+    # mode: the segmented scan is the engine's, the same for every law) streaming_errors with
+    # checkpoint=37
     full_e = lambda g: je.tracking_errors(je.simulate(tr, g, params, mode=mode))
     st_e = lambda g, c: je.streaming_errors(tr, g, params, mode=mode, checkpoint=c)
     with_aux = lambda e, v: (v, e)                  # one rollout per program, traced once
@@ -269,10 +270,8 @@ def test_streaming_errors_equal_tracking_errors_and_differentiate(x64, params, m
         lambda g, c: (lambda e: with_aux(e, jnp.sum(e.mse_ez)))(st_e(g, c)), has_aux=True),
         static_argnums=1)
     (_, full), ga = vg_full(g)
-    (_, st), gb = vg_st(g, None)
-    (_, st37), gc = vg_st(g, 37)
-    for k in full._fields:
-        np.testing.assert_allclose(getattr(st, k), getattr(full, k), rtol=1e-12, err_msg=k)
-        np.testing.assert_allclose(getattr(st37, k), getattr(full, k), rtol=1e-12, err_msg=k)
-    np.testing.assert_allclose(np.array(gb), np.array(ga), rtol=1e-9)
-    np.testing.assert_allclose(np.array(gc), np.array(ga), rtol=1e-9)
+    runs = [vg_st(g, None)] + ([vg_st(g, 37)] if mode == "feedback" else [])
+    for (_, st), gb in runs:
+        for k in full._fields:
+            np.testing.assert_allclose(getattr(st, k), getattr(full, k), rtol=1e-12, err_msg=k)
+        np.testing.assert_allclose(np.array(gb), np.array(ga), rtol=1e-9)
