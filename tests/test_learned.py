@@ -359,3 +359,18 @@ def test_the_tuner_trains_the_network_with_the_gains_and_resumes_bit_for_bit(x64
     assert np.any(np.asarray(last) != 0) and frozen["options"] != whole["options"]
     with pytest.raises(ValueError, match="--freeze-gains .* needs --learned mlp"):
         TuneConfig(mode="feedback", freeze_gains=True)
+
+
+def test_untrained_zeroes_the_last_layer_alone_and_is_elided():
+    """`untrained(net)` (the tuner report's start network): the last layer's weights and bias
+    exactly zero, every other leaf and the structure `net`'s, so `simulate` drops it as it
+    drops a fresh network."""
+    from jaxemu.emulation.learned import elide_untrained, untrained
+    net = _net(last=0.3)
+    z = untrained(net)
+    assert jax.tree_util.tree_structure(z) == jax.tree_util.tree_structure(net)
+    assert not np.any(np.asarray(z.layers[-1].weight)) and not np.any(np.asarray(z.layers[-1].bias))
+    for a, b in zip(jax.tree_util.tree_leaves(z.layers[:-1]),
+                    jax.tree_util.tree_leaves(net.layers[:-1])):
+        np.testing.assert_array_equal(a, b)
+    assert elide_untrained(net) is net and elide_untrained(z) is None
