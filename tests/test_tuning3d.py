@@ -5,9 +5,7 @@ rollouts it stores, and every dimension mismatch refused with a message; and the
 tuner (`--dims 3 --scenario divert`): a tiny run with its report, evaluate --scenarios against
 `simulate`, --resume, and the refusals of what it lacks."""
 import json
-import os
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -18,14 +16,18 @@ from jaxemu.scenarios.divert3d import DivertRanges3D
 from jaxemu.scenarios.landing3d import Ranges3D
 from tuning.config import TuneConfig
 from tuning.kinds3d import read_cases_3d
+from conftest import run_main
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHORT = Ranges3D(z0=(-8.0, -4.0), phi0=(-0.3, 0.3), tf=(2.0, 3.0), pitch0=(-0.3, 0.3))
 
 
-def _run(*args):
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=600)
+def _run(capsys, module, *args):
+    """`python -m MODULE ARGS` (tuning.evaluate, jaxemu.margins) run in this process: its exit
+    code and what it printed (the entry points' own start is test_package's)."""
+    import importlib
+    name = {"jaxemu.margins": "jaxemu.cli.margins"}.get(module, module)
+    main = importlib.import_module(name).main
+    return subprocess.CompletedProcess([module, *args], *run_main(main, args, capsys))
 
 
 LANDING_ARGV = ["--dims", "3", "--mode", "feedback", "--steps", "2", "--batch", "3", "--z0",
@@ -191,12 +193,12 @@ def test_report_pieces_in_3d(tuned):
     assert set(mg["hover"]) == {"height", "roll", "pitch", "yaw"}
 
 
-def test_evaluate_a_3d_file_on_cases_with_json_and_npz(tuned, tmp_path):
+def test_evaluate_a_3d_file_on_cases_with_json_and_npz(tuned, tmp_path, capsys):
     out, _ = tuned
     csv = tmp_path / "cases.csv"
     csv.write_text("z0,phi0,pitch0,tf\n-6,0.1,-0.2,2.5\n-5,-0.2,0.25,2.0\n")
     js, npz = tmp_path / "e.json", tmp_path / "r.npz"
-    r = _run("-m", "tuning.evaluate", str(out), "--cases", str(csv), "--json", str(js),
+    r = _run(capsys, "tuning.evaluate", str(out), "--cases", str(csv), "--json", str(js),
              "--save-rollouts", str(npz))
     assert r.returncode == 0, r.stderr
     assert "max|e_theta|" in r.stdout
@@ -211,7 +213,7 @@ def test_evaluate_a_3d_file_on_cases_with_json_and_npz(tuned, tmp_path):
     sim = je.simulate(read_cases_3d(str(csv)), gf["gains"], je.paper_params(),
                       mode=gf["mode"], **gf["options"])
     np.testing.assert_allclose(a["theta_h"][0], sim.theta_h[0], atol=1e-6)
-    m = _run("-m", "jaxemu.margins", str(out))
+    m = _run(capsys, "jaxemu.margins", str(out))
     assert m.returncode == 0 and "pitch" in m.stdout and "yaw" in m.stdout, m.stderr
 
 
@@ -220,14 +222,14 @@ def test_evaluate_a_3d_file_on_cases_with_json_and_npz(tuned, tmp_path):
     ("z0,phi0,pitch0,tf\n-6,0.1,0.1,2.5\n", "planar", "3-D cases"),
     ("z0,phi0,pitch0,tf\n-3000,0.1,0.1,2\n", "3d", "row 1: infeasible"),
 ])
-def test_evaluate_refuses_a_dimension_mismatch(tuned, tmp_path, header, which, match):
+def test_evaluate_refuses_a_dimension_mismatch(tuned, tmp_path, capsys, header, which, match):
     out, _ = tuned
     if which == "planar":
         out = tmp_path / "g2.json"
         write_gains_file(str(out), "feedback", je.default_gains("feedback"), {})
     csv = tmp_path / "c.csv"
     csv.write_text(header)
-    r = _run("-m", "tuning.evaluate", str(out), "--cases", str(csv), "--json",
+    r = _run(capsys, "tuning.evaluate", str(out), "--cases", str(csv), "--json",
              str(tmp_path / "x.json"))
     assert r.returncode == 2 and match in r.stderr and not (tmp_path / "x.json").exists()
 
