@@ -189,10 +189,10 @@ def test_evaluate_reproduces_tracking_errors_for_pure_inversion(tmp_path):
     assert res["summary"]["max_ez"] == pytest.approx(max(c["max_ez"] for c in res["cases"]))
 
 
-def test_cli_help_and_a_three_step_run(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "tuning.tune", "--help"], cwd=ROOT,
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and "--protocol" in r.stdout and "--resume" in r.stdout
+def test_cli_help_and_a_three_step_run(tmp_path, capsys):
+    # (in this process: `python -m tuning.tune --help` itself is test_package's)
+    rc, out_text, _ = run_main(main, ["--help"], capsys)
+    assert rc == 0 and "--protocol" in out_text and "--resume" in out_text
     out = tmp_path / "g.json"
     rc = main(["--steps", "3", *SMALL_ARGV, "--out", str(out), "--no-progress"])
     assert rc == 0
