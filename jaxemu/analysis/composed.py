@@ -48,7 +48,8 @@ from ..plants.spacecraft import SpacecraftState
 from ..emulation.layer import EmulationLayer, LayerInput
 from ..emulation.laws import FeedbackLaw
 from ..control.trajectory import landing_trajectory
-from .stability import frequency_grid, loop_margins, margins_from_response, margins_of, spectral_radius
+from .stability import (frequency_grid, loop_margins, margins_from_response, margins_of,
+                        np_transfer, spectral_radius)
 
 __all__ = ["composed_loop", "composed_response", "composed_margins", "composed_grid_margins",
            "margins_with_options", "ESTIMATOR_FREE"]
@@ -181,9 +182,7 @@ def composed_margins(gains, loop, params, *, options=None, dt=0.01, **at) -> dic
     poles = np.linalg.eigvals(_loop_part(A + B @ C, C))
 
     def resp(w):
-        z = np.exp(1j * np.asarray(w) * dt)
-        return np.array([-(C @ np.linalg.solve(zz * np.eye(A.shape[0]) - A, B))[0, 0]
-                         for zz in z])
+        return -np_transfer(A, B, C, np.exp(1j * np.asarray(w) * dt))
     return margins_of(resp, poles, dt)
 
 

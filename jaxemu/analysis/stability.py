@@ -40,7 +40,7 @@ from ..core.params import Params
 __all__ = ["LOOPS", "LOOPS_3D", "loops_of", "loop_plant", "pid_gains", "loop_response", "closed_loop_matrix",
            "loop_margins", "grid_margins", "GridMargins", "margins_from_response",
            "margins_along", "frequency_grid", "loop_transfer_function",
-           "margins_of", "spectral_radius"]
+           "margins_of", "spectral_radius", "np_transfer"]
 
 LOOPS = ("height", "roll")
 #: The loops of the 3-D feedback law (docs/model.md section 14): at hover the pitch loop
@@ -242,11 +242,21 @@ def margins_of(response, poles, dt: float, n: int = 4000) -> dict:
             "stable": stable, "closed_loop_poles": [complex(p) for p in poles]}
 
 
+def np_transfer(A, B, C, z):
+    """C (zI - A)^-1 B of a SISO state-space model (NumPy) at the points z (1-D): one batched
+    LAPACK solve over all of them (NumPy's gufunc solves each matrix as a single call does:
+    the same numbers as a loop over z, 10-30x faster at the 4000 points of a margin grid)."""
+    z = np.asarray(z)
+    n = A.shape[0]
+    X = np.linalg.solve(z[:, None, None] * np.eye(n) - A,
+                        np.broadcast_to(B, (z.shape[0], *B.shape)))
+    return (C @ X)[:, 0, 0]
+
+
 def _np_response(g, loop, plant, w, dt):
     Ad, Bd, C = plant
     z = np.exp(1j * np.asarray(w) * dt)
-    n = Ad.shape[0]
-    P = np.array([(C @ np.linalg.solve(zz * np.eye(n) - Ad, Bd))[0, 0] for zz in z])
+    P = np_transfer(Ad, Bd, C, z)
     k, kd, ki = pid_gains(g, loop)
     zi = 1.0 / z
     return (k + kd * (1 - zi) / dt + ki * dt / (1 - zi)) * P
