@@ -49,13 +49,16 @@ def _summary(path):
 
 
 def test_one_two_and_three_processes_give_identical_results(tmp_path, capsys):
-    """One process (this one, as a campaign), and 2 and 3 launched processes joined by
-    jax.distributed (3 share the 4 chunks unevenly): the same summary, every chunk's metrics
-    bit for bit."""
-    one = str(tmp_path / "c1")
-    plain = _mc_here(ARGS + ["--campaign", one, "--json", str(tmp_path / "plain.json")], capsys)
+    """One plain run and one 1-process campaign (both in this process), and 2 and 3 launched
+    processes joined by jax.distributed (3 share the 4 chunks unevenly): the same summary,
+    every chunk's metrics bit for bit."""
+    plain = _mc_here(ARGS + ["--json", str(tmp_path / "plain.json")], capsys)
     assert plain.returncode == 0, plain.stderr[-2000:]
     ref = _summary(tmp_path / "plain.json")
+    one = str(tmp_path / "c1")
+    r1 = _mc_here(ARGS + ["--campaign", one, "--json", str(tmp_path / "c1.json")], capsys)
+    assert r1.returncode == 0, r1.stderr[-2000:]
+    assert _summary(tmp_path / "c1.json") == ref
     metrics = {1: _results(one)}
     for n in (2, 3):
         d, out = str(tmp_path / f"c{n}"), str(tmp_path / f"c{n}.json")

@@ -74,8 +74,10 @@ def _split(options: dict, gains, cases, keep_untrained: bool = False):
     same structure (the tuner's report evaluates its start and tuned gains with one). The
     eager checks `simulate` makes on concrete values run here, before the jit: finite gains,
     a network of the cases' dimension. An untrained network is dropped, as `simulate` drops
-    it, unless `keep_untrained` (it then stays in the program: its correction is exactly 0.0,
-    and the program is the trained network's)."""
+    it, unless `keep_untrained` (it then stays in the program: its correction is exactly 0.0
+    for finite features, and the program is the trained network's; the rollout may differ
+    from the one without a network in the last bit, where XLA contracts a*b + c into FMAs
+    across other fusion boundaries: `elide_untrained`)."""
     check_finite(gains, "gains")
     opts = _opts(options)
     learned = opts.pop("learned", None)
@@ -106,8 +108,9 @@ def evaluate_cases(gains: je.Gains, cases, *, mode: str, options: dict,
     """Per-case errors as NumPy arrays (CASE_KEYS, "diverged", and LANDING_KEYS for divert
     landings), in the order of `cases` (a batched `Trajectory` or `DivertLanding`), plus the
     scenario columns. `keep_untrained`: fly an untrained network in the program rather than
-    drop it (the same numbers; the tuner's report evaluates its start gains, with the run's
-    untrained network, in the tuned gains' program)."""
+    drop it (the same numbers up to XLA's FMA contraction, an ulp; the tuner's report
+    evaluates its start gains, with the run's untrained network, in the tuned gains'
+    program)."""
     params = je.paper_params() if params is None else je.validate_params(params)
     static, numeric, learned = _split(options, gains, cases, keep_untrained)
     n = je.n_steps_for(cases.tf, dict(static)["dt"])

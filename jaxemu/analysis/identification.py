@@ -139,7 +139,8 @@ def prepare_segments(logs, params0: Params, *, dt: float, segment: float) -> Seg
 def _simulate_segment(x0, coll, roll, h, params):
     """States at the segment's L samples and after its last interval (each interval's RK4
     sub-steps an inner scan, the zero-length padding steps leaving the state unchanged: one
-    RK4 body in the program, not one per sub-step, compiles about 3x faster)."""
+    RK4 body in the program, not one per sub-step; a fit's first call 1.4-3x faster,
+    docs/identification.md)."""
     def interval(x, inp):
         c, r, hk = inp
         u = Sticks(c, r)
