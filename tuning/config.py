@@ -155,11 +155,12 @@ class TuneConfig:
             if self.loss.psi_scale is not None:
                 raise ValueError("--psi-scale is the 3-D yaw error's scale: it needs --dims 3")
             return
+        opts = {**je.OPTIONS, **self.options}
         lacking = {"protocol 'paper' (its trial 1 is planar)": self.protocol != "joint",
                    "--spread identified (its covariance holds planar constants only)":
                        self.robust is not None and self.spread == "identified",
-                   "--adapt": {**je.OPTIONS, **self.options}["adapt"] != "none",
-                   "--trim measured": {**je.OPTIONS, **self.options}["trim"] != "model"}
+                   "--adapt": opts["adapt"] != "none",
+                   "--trim measured": opts["trim"] != "model"}
         for what, given in lacking.items():
             if given:
                 raise ValueError(f"{what} is not available with --dims 3 yet (docs/3d.md)")

@@ -39,7 +39,6 @@ def evaluation(cfg, train, start: je.Gains, tuned: je.Gains, params=None,
     out, worst, roll = {}, None, {}
     for name, g in (("start", start), ("tuned", tuned)):
         out[name] = {}
-        # the untrained start network kept: the start and tuned gains share one program
         res_both = evaluate_cases(g, both, mode=cfg.mode, options=opts[name], params=params,
                                   keep_untrained=True)
         for set_name, sl in (("train", slice(0, nt)), ("heldout", slice(nt, None))):

@@ -28,7 +28,7 @@ from ..plants.helicopter import (HelicopterState, Sticks, helicopter_dynamics, h
 from ..core.integrate import rk4_step
 from ..core.params import Params
 
-__all__ = ["Excitation", "synthesize_flight", "log_times", "hold_intervals"]
+__all__ = ["Excitation", "synthesize_flight", "log_times", "hold_intervals", "held_step"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +81,14 @@ def hold_intervals(t, dt: float):
     return M, h
 
 
+def held_step(x, u: Sticks, params: Params, hk):
+    """The helicopter state after one interval with the sticks `u` held: RK4 sub-steps of the
+    lengths `hk` (one row of `hold_intervals`' h; a zero-length step leaves the state
+    unchanged) as one inner scan, so a program holds one RK4 body, not one per sub-step."""
+    return jax.lax.scan(lambda xj, hj: (rk4_step(helicopter_dynamics, xj, u, params, hj), None),
+                        x, hk)[0]
+
+
 def synthesize_flight(params: Params, *, seconds: float = 60.0, rate: float = 50.0, key=None,
                       noise_z: float = 0.02, noise_phi: float = 0.002, noise_y: float = 0.02,
                       theta0: bool = False, jitter: float = 0.0, h0: float = 50.0,
@@ -105,8 +113,7 @@ def synthesize_flight(params: Params, *, seconds: float = 60.0, rate: float = 50
             phi_ref = -0.02 * x.y - 0.05 * x.v_y
             roll = 1.0 * (phi_ref - x.phi) - 0.2 * x.p + e_r
             u = Sticks(coll, roll)
-            xn, _ = jax.lax.scan(lambda xj, hj: (rk4_step(helicopter_dynamics, xj, u, params,
-                                                          hj), None), x, hk)
+            xn = held_step(x, u, params, hk)
             return (xn, integ + e * jnp.sum(hk)), (x, coll, roll)
 
         x0 = helicopter_init(jnp.asarray(h0), jnp.asarray(0.0), params)

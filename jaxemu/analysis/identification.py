@@ -54,11 +54,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .excitation import hold_intervals
+from .excitation import held_step, hold_intervals
 from .residuals import fit_stats, residual_acf1
 from ..io.flightlog import FlightLog
-from ..plants.helicopter import HelicopterState, Sticks, helicopter_dynamics
-from ..core.integrate import rk4_step
+from ..plants.helicopter import HelicopterState, Sticks
 from ..core.params import FIELDS, Params, validate_params
 
 __all__ = ["DEFAULT_FREE", "Identification", "identify", "output_error", "STATE_SCALES",
@@ -137,16 +136,12 @@ def prepare_segments(logs, params0: Params, *, dt: float, segment: float) -> Seg
 
 
 def _simulate_segment(x0, coll, roll, h, params):
-    """States at the segment's L samples and after its last interval (each interval's RK4
-    sub-steps an inner scan, the zero-length padding steps leaving the state unchanged: one
-    RK4 body in the program, not one per sub-step; a fit's first call 1.4-3x faster,
-    docs/identification.md)."""
+    """States at the segment's L samples and after its last interval (each interval one
+    `held_step`: one RK4 body in the program, a fit's first call 1.4-3x faster than with the
+    sub-steps unrolled, docs/identification.md)."""
     def interval(x, inp):
         c, r, hk = inp
-        u = Sticks(c, r)
-        xn, _ = jax.lax.scan(lambda xj, hj: (rk4_step(helicopter_dynamics, xj, u, params, hj),
-                                             None), x, hk)
-        return xn, x
+        return held_step(x, Sticks(c, r), params, hk), x
     last, xs = jax.lax.scan(interval, HelicopterState(*x0), (coll, roll, h))
     return jnp.stack(list(xs), -1), jnp.stack(list(last))
 
