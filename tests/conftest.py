@@ -1,3 +1,4 @@
+import gc
 import os
 import tempfile
 
@@ -28,6 +29,16 @@ os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"      # the subprocesses too
 jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+# Python's cyclic garbage collector, collecting less often in the test processes: tracing and
+# lowering allocate millions of short-lived objects, and with the default thresholds
+# (700, 10, 10) a worker ran a full (generation-2) collection every few seconds over a heap
+# of compiled programs, ~0.3 s each (measured: tests/test_adaptation.py alone, 18 full
+# collections, 6.6 s of 79.8 s; 79.8 -> 67-70 s with these thresholds, the peak memory the
+# same, 1.12 GB). A young collection now waits for 100000 allocations; the older generations
+# keep their default ratios, so nothing is left uncollected. Results cannot change (the
+# collector frees unreachable cycles only; docs/testing.md, "Suite time").
+gc.set_threshold(100_000, 10, 10)
 
 
 def run_with_default_compiler(module: str, func: str) -> dict:
