@@ -43,7 +43,8 @@ SMOKE = ["throughput", "gradient", "memory", "compile", "nelder_mead", "simulate
 # One process instead of five saves four interpreter starts and jaxemu imports; the benchmarks
 # that measure in a fresh process (compile, memory) still start their own children.
 _SMOKE_SCRIPT = r"""
-import importlib, json, sys, traceback
+import gc, importlib, json, sys, traceback
+gc.set_threshold(100_000, 10, 10)      # as in the test processes (conftest.py): 43.6 -> 39.8 s
 out = {}
 for name in sys.argv[1:]:
     try:
