@@ -144,14 +144,16 @@ def test_a_gains_file_records_it(tmp_path):
 def test_monte_carlo_flies_it_as_simulate_does(x64, dims):
     """`monte_carlo(..., catch_up=5)` passes it to every scenario: each one's max|e_z| equals
     `simulate`'s of the same landing with catch_up=5 (no spreads, no gusts), and differs from
-    the run without it."""
+    the run without it. (tf 9.2 s and the coupled inversion, as in the test above: the two
+    `simulate` programs here are that test's, compiled once.)"""
     from jaxemu.montecarlo import UNCERTAIN, UNCERTAIN_3D, ScenarioDist, ScenarioDist3D
     import jax
     nominal = {u: 0.0 for u in UNCERTAIN + (UNCERTAIN_3D if dims == 3 else ())}
-    dist = (ScenarioDist3D if dims == 3 else ScenarioDist)(z0=(-40.0, -15.0), tf=(3.0, 4.0),
+    dist = (ScenarioDist3D if dims == 3 else ScenarioDist)(z0=(-40.0, -15.0), tf=(9.2, 9.2),
                                                            gust_w=0.0, gust_v=0.0, **nominal)
     g = je.default_gains_3d("feedback") if dims == 3 else je.default_gains("feedback")
-    p, kw = je.paper_params(), dict(mode="feedback", reference="spacecraft", catch_up=5)
+    p, kw = je.paper_params(), dict(mode="feedback", reference="spacecraft",
+                                    inversion="coupled", catch_up=5)
     r = je.monte_carlo(jax.random.PRNGKey(3), 2, g, dist=dist, **kw)
     assert r.info["catch_up"] == 5
     for i in range(2):
