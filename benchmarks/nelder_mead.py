@@ -28,8 +28,8 @@ from .common import write_results
 
 
 # smoke mode (CI): the small paper-mode problem of tests/test_tuning.py (4 landings of 3 s,
-# the same ranges and seed); its programs are compiled here (the tests' short tuning runs use
-# `--scales fixed`, so they no longer compile the curvature program this one does)
+# the same ranges and seed), whose curvature and value-and-grad programs the tests compile
+# (its in-process `tune(_cfg(...))` runs keep the default curvature scales)
 SMOKE_RANGES = dict(z0=(-25.0, -10.0), phi0=(-0.4, 0.4), tf=(3.0, 3.0))
 
 

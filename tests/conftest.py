@@ -34,10 +34,12 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 # lowering allocate millions of short-lived objects, and with the default thresholds
 # (700, 10, 10) a worker ran a full (generation-2) collection every few seconds over a heap
 # of compiled programs, ~0.3 s each (measured: tests/test_adaptation.py alone, 18 full
-# collections, 6.6 s of 79.8 s; 79.8 -> 67-70 s with these thresholds, the peak memory the
-# same, 1.12 GB). A young collection now waits for 100000 allocations; the older generations
-# keep their default ratios, so nothing is left uncollected. Results cannot change (the
-# collector frees unreachable cycles only; docs/testing.md, "Suite time").
+# collections, the collector 6.3-6.7 s in all of 79.8 s; 79.8 -> 67-70 s with these
+# thresholds, the peak memory the same, 1.12 GB). A young collection now waits for 100000
+# allocations; the older generations keep their default ratios (CPython 3.11's generational
+# collector), so cycles are still collected. No test or library code depends on when cycles
+# are freed: only memory and timing can differ (docs/testing.md, "Timeouts, compile cache
+# and layout"). The subprocesses the tests start keep the default thresholds.
 gc.set_threshold(100_000, 10, 10)
 
 
@@ -135,7 +137,7 @@ MODULE_SECONDS = {
     "test_helicopter.py": 4, "test_spacecraft.py": 4, "test_trajectory.py": 1,
     "test_params.py": 1, "test_kinematics.py": 1, "test_cli_inputs.py": 1,
     "test_jsonio.py": 1, "test_integrate.py": 1, "test_stability3d.py": 1,
-    "test_reference3d.py": 1, "test_montecarlo3d.py": 90, "test_bound.py": 12, "test_catchup.py": 100,
+    "test_reference3d.py": 1, "test_montecarlo3d.py": 90, "test_bound.py": 12, "test_catchup.py": 40,
 }
 
 

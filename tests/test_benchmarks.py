@@ -40,7 +40,7 @@ SMOKE = ["throughput", "gradient", "memory", "compile", "nelder_mead", "simulate
 
 # The smoke modes in one interpreter, one after the other: each benchmark's main(["--smoke"])
 # as `python -m benchmarks.NAME --smoke` runs it, its return code (or its traceback) recorded.
-# One process instead of five saves four interpreter starts and jaxemu imports; the benchmarks
+# One process instead of seven saves six interpreter starts and jaxemu imports; the benchmarks
 # that measure in a fresh process (compile, memory) still start their own children.
 _SMOKE_SCRIPT = r"""
 import gc, importlib, json, sys, traceback

@@ -144,8 +144,9 @@ def test_a_gains_file_records_it(tmp_path):
 def test_monte_carlo_flies_it_as_simulate_does(x64, dims):
     """`monte_carlo(..., catch_up=5)` passes it to every scenario: each one's max|e_z| equals
     `simulate`'s of the same landing with catch_up=5 (no spreads, no gusts), and differs from
-    the run without it. (tf 9.2 s and the coupled inversion, as in the test above: the two
-    `simulate` programs here are that test's, compiled once.)"""
+    the run without it. (tf 9.2 s and the coupled inversion, as in
+    `test_it_removes_most_of_the_start_error_of_the_steepest_landing`: the two `simulate`
+    programs here are that test's, compiled once.)"""
     from jaxemu.montecarlo import UNCERTAIN, UNCERTAIN_3D, ScenarioDist, ScenarioDist3D
     import jax
     nominal = {u: 0.0 for u in UNCERTAIN + (UNCERTAIN_3D if dims == 3 else ())}
