@@ -39,8 +39,10 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 # allocations; the older generations keep their default ratios (CPython 3.11's generational
 # collector), so cycles are still collected. No test or library code depends on when cycles
 # are freed: only memory and timing can differ (docs/testing.md, "Timeouts, compile cache
-# and layout"). The subprocesses the tests start keep the default thresholds.
-gc.set_threshold(100_000, 10, 10)
+# and layout"). The subprocesses the tests start keep the default thresholds (the benchmark
+# smoke script sets these too).
+GC_THRESHOLDS = (100_000, 10, 10)
+gc.set_threshold(*GC_THRESHOLDS)
 
 
 def run_with_default_compiler(module: str, func: str) -> dict:

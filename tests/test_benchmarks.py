@@ -11,6 +11,7 @@ import pytest
 
 import jaxemu as je
 from benchmarks.peers import simulate_numpy, simulate_scipy
+from conftest import GC_THRESHOLDS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -43,8 +44,7 @@ SMOKE = ["throughput", "gradient", "memory", "compile", "nelder_mead", "simulate
 # One process instead of seven saves six interpreter starts and jaxemu imports; the benchmarks
 # that measure in a fresh process (compile, memory) still start their own children.
 _SMOKE_SCRIPT = r"""
-import gc, importlib, json, sys, traceback
-gc.set_threshold(100_000, 10, 10)      # as in the test processes (conftest.py): 43.6 -> 39.8 s
+import importlib, json, sys, traceback
 out = {}
 for name in sys.argv[1:]:
     try:
@@ -64,7 +64,9 @@ def smoke_runs():
         path = os.path.join(ROOT, "benchmarks", "results", f"{name}_smoke.json")
         if os.path.exists(path):
             os.remove(path)
-    r = subprocess.run([sys.executable, "-c", _SMOKE_SCRIPT, *SMOKE], cwd=ROOT,
+    # the collector as in the test processes (conftest.GC_THRESHOLDS): 43.6 -> 39.8 s alone
+    script = f"import gc; gc.set_threshold(*{GC_THRESHOLDS!r})\n" + _SMOKE_SCRIPT
+    r = subprocess.run([sys.executable, "-c", script, *SMOKE], cwd=ROOT,
                        capture_output=True, text=True, timeout=900,
                        env={**os.environ, "PYTHONPATH": ROOT})
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("SMOKE ")]

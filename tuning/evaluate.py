@@ -74,10 +74,8 @@ def _split(options: dict, gains, cases, keep_untrained: bool = False):
     same structure (the tuner's report evaluates its start and tuned gains with one). The
     eager checks `simulate` makes on concrete values run here, before the jit: finite gains,
     a network of the cases' dimension. An untrained network is dropped, as `simulate` drops
-    it, unless `keep_untrained` (it then stays in the program: its correction is exactly 0.0
-    for finite features, and the program is the trained network's; the rollout may differ
-    from the one without a network in the last bit, where XLA contracts a*b + c into FMAs
-    across other fusion boundaries: `elide_untrained`)."""
+    it, unless `keep_untrained` (it then stays in the program, its correction exactly 0.0;
+    why the numbers may still move by an ulp: `elide_untrained`)."""
     check_finite(gains, "gains")
     opts = _opts(options)
     learned = opts.pop("learned", None)
