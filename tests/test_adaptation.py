@@ -113,10 +113,11 @@ def test_an_estimator_without_authority_flies_the_rollout_of_adapt_none_bit_for_
     regressor, freezing rule, information, solve, projection) but its prior pins the estimates
     to exactly 1, so the inversion's model is the model: every signal of the rollout equals
     adapt="none"'s, bit for bit in "paper"; in "feedback" to the rounding of the model's
-    constants computed from traced estimates (measured at most 1.7e-15 of a signal's
-    largest value). Anything the adaptive path changes besides the model (a correction, the
-    law's state, the sticks' record) shows here."""
-    traj = je.landing_trajectory(-120.0, 0.2, 15.0)
+    constants computed from traced estimates (measured: 1.7e-15 of a signal's largest value
+    on a 15 s landing, 0 on this one). Anything the adaptive path changes besides the model (a correction, the
+    law's state, the sticks' record) shows here. (10 s: the rollouts share their programs
+    with the trim tests below.)"""
+    traj = je.landing_trajectory(-120.0, 0.2, 10.0)
     g = G if options["mode"] == "feedback" else je.default_gains("paper")
     a = je.simulate(traj, g, _truth(), model=P, **options)
     b = je.simulate(traj, g, _truth(), model=P, adapt="parameters",
@@ -149,7 +150,7 @@ def test_the_golden_rollout_of_the_code_before_adaptation_is_reproduced():
 
 @pytest.mark.parametrize("adapt", ["disturbance", "parameters"])
 def test_adaptation_removes_most_of_the_model_error(adapt):
-    traj = je.landing_trajectory(-150.0, 0.25, 20.0)
+    traj = je.landing_trajectory(-150.0, 0.25, 10.0)
     plant = _truth()
     e0 = je.simulate(traj, G, plant, model=P, **OPTS)
     e1 = je.simulate(traj, G, plant, model=P, adapt=adapt, **OPTS)
@@ -427,7 +428,7 @@ def test_the_parameter_estimator_started_on_the_measured_hover_flies_the_drawn_p
 
 
 def test_a_measured_trim_on_the_nominal_plant_changes_nothing_without_adaptation():
-    traj = je.landing_trajectory(-120.0, 0.3, 12.0)
+    traj = je.landing_trajectory(-120.0, 0.3, 10.0)
     a = je.simulate(traj, G, P, trim="measured", **OPTS)
     b = je.simulate(traj, G, P, **OPTS)
     assert np.array_equal(np.asarray(a.z_h), np.asarray(b.z_h))

@@ -1,5 +1,6 @@
 """Monte-Carlo campaigns: chunk files, resumption after SIGKILL, damaged chunks, refused
-directories, and 1, 2 and 3 processes joined by jax.distributed giving identical results."""
+directories, and 1 and 3 processes joined by jax.distributed giving identical results (2
+processes: the launcher test's rerun, against an uninterrupted run)."""
 import contextlib
 import json
 import os
@@ -48,10 +49,11 @@ def _summary(path):
     return d["summary"], d["worst"]
 
 
-def test_one_two_and_three_processes_give_identical_results(tmp_path, capsys):
-    """One plain run and one 1-process campaign (both in this process), and 2 and 3 launched
-    processes joined by jax.distributed (3 share the 4 chunks unevenly): the same summary,
-    every chunk's metrics bit for bit."""
+def test_one_and_three_processes_give_identical_results(tmp_path, capsys):
+    """One plain run and one 1-process campaign (both in this process), and 3 launched
+    processes joined by jax.distributed (they share the 4 chunks unevenly): the same summary,
+    every chunk's metrics bit for bit. A 2-process campaign is the launcher test's rerun
+    below, whose summary equals a plain run's."""
     plain = _mc_here(ARGS + ["--json", str(tmp_path / "plain.json")], capsys)
     assert plain.returncode == 0, plain.stderr[-2000:]
     ref = _summary(tmp_path / "plain.json")
@@ -60,7 +62,7 @@ def test_one_two_and_three_processes_give_identical_results(tmp_path, capsys):
     assert r1.returncode == 0, r1.stderr[-2000:]
     assert _summary(tmp_path / "c1.json") == ref
     metrics = {1: _results(one)}
-    for n in (2, 3):
+    for n in (3,):
         d, out = str(tmp_path / f"c{n}"), str(tmp_path / f"c{n}.json")
         r = _launch(n, ARGS + ["--campaign", d, "--json", out])
         assert r.returncode == 0, r.stderr[-3000:]

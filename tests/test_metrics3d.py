@@ -13,11 +13,12 @@ COORDS = ("x", "y", "z", "phi", "theta", "psi")
 
 @pytest.fixture(scope="module")
 def batch():
+    # 500 steps, as test_simulate3d's batch of two: the same rollout and metrics programs
     import jax
     with jax.enable_x64(True):
         p = je.paper_params()
         tr = je.landing_trajectory_3d(jnp.array([-40.0, -25.0]), jnp.array([0.3, -0.2]),
-                                      jnp.array([-0.2, 0.25]), jnp.array([4.0, 3.0]))
+                                      jnp.array([-0.2, 0.25]), jnp.array([5.0, 3.0]))
         g = je.default_gains_3d("feedback")
         kw = dict(mode="feedback")
         yield (je.simulate(tr, g, p, **kw), je.streaming_errors(tr, g, p, **kw))
@@ -30,7 +31,7 @@ def test_metrics_equal_a_numpy_reduction(x64, batch):
     for i in range(2):
         m = np.asarray(r.valid[i])
         mi = np.asarray(r.valid_input[i])
-        assert m.sum() == [401, 301][i] and mi.sum() == m.sum() - 1
+        assert m.sum() == [501, 301][i] and mi.sum() == m.sum() - 1
         err = {c: np.asarray(getattr(r, f"{c}_h")[i] - getattr(r, f"{c}_s")[i])[m]
                for c in COORDS}
         hor = np.hypot(err["x"], err["y"])

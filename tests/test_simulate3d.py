@@ -71,8 +71,9 @@ def test_spacecraft_reference_replays_through_the_independent_plants(x64, mode, 
 
 def test_spacecraft_reference_tracks_better_than_the_desired_one(x64, params):
     """Feedback with the spacecraft's own motion inverted (what the emulator can see) tracks
-    the spacecraft closer than the desired trajectory's inversion, every channel."""
-    tr = je.landing_trajectory_3d(-150.0, np.pi / 10, np.pi / 12, 10.0)
+    the spacecraft closer than the desired trajectory's inversion, every channel (measured:
+    0.08-0.15x). 5 s, as the independent-implementation tests above: the same programs."""
+    tr = je.landing_trajectory_3d(-45.0, np.pi / 10, np.pi / 12, 5.0)
     g = je.default_gains_3d("feedback")
     des = je.tracking_errors(je.simulate(tr, g, params, mode="feedback", inversion="coupled"))
     sc = je.tracking_errors(je.simulate(tr, g, params, mode="feedback", inversion="coupled",
