@@ -61,16 +61,15 @@ def test_one_and_three_processes_give_identical_results(tmp_path, capsys):
     r1 = _mc_here(ARGS + ["--campaign", one, "--json", str(tmp_path / "c1.json")], capsys)
     assert r1.returncode == 0, r1.stderr[-2000:]
     assert _summary(tmp_path / "c1.json") == ref
-    metrics = {1: _results(one)}
-    for n in (3,):
-        d, out = str(tmp_path / f"c{n}"), str(tmp_path / f"c{n}.json")
-        r = _launch(n, ARGS + ["--campaign", d, "--json", out])
-        assert r.returncode == 0, r.stderr[-3000:]
-        assert _summary(out) == ref, n                 # summary, counts and worst: identical
-        metrics[n] = _results(d)
-        assert f"[process {n - 1}] chunk" in r.stderr           # the others did compute
-        for k in metrics[1]:
-            np.testing.assert_array_equal(metrics[n][k], metrics[1][k], err_msg=k)
+    single = _results(one)
+    d, out = str(tmp_path / "c3"), str(tmp_path / "c3.json")
+    r = _launch(3, ARGS + ["--campaign", d, "--json", out])
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert _summary(out) == ref                        # summary, counts and worst: identical
+    assert "[process 1] chunk" in r.stderr and "[process 2] chunk" in r.stderr  # they computed
+    three = _results(d)
+    for k in single:
+        np.testing.assert_array_equal(three[k], single[k], err_msg=k)
 
 
 def test_a_killed_campaign_resumes_and_computes_only_the_missing_chunks(tmp_path, capsys):
