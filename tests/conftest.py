@@ -184,6 +184,21 @@ def pytest_xdist_make_scheduler(config, log):
     return HeaviestModuleFirst(config, log)
 
 
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """An xdist worker leaves at once when its run is over: its reports, the end of its session
+    and its warnings have been sent to the controller (at sessionfinish), and what is left is
+    freeing thousands of compiled programs, measured at several seconds per worker, which the
+    controller waits for before it prints the summary (and after 5 s execnet interrupts it
+    with SIGINT: the KeyboardInterrupt warnings at the end of earlier runs). The worker's exit
+    code is not the run's: the controller decides that from the reports."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import sys
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+
 # ------------------------------------------------------------------ compile census (opt-in)
 
 #: JAXEMU_COMPILE_CENSUS=DIR: every test process appends one JSON line per JAX compile-log
