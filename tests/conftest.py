@@ -56,7 +56,8 @@ def run_with_default_compiler(module: str, func: str) -> dict:
     flags = os.environ.get("XLA_FLAGS", "").replace(TEST_XLA_FLAGS, "").strip()
     here = os.path.dirname(os.path.abspath(__file__))
     code = (f"import json, sys; sys.path.insert(0, {here!r}); import {module} as m; "
-            f"print('RESULT ' + json.dumps(m.{func}()))")
+            f"print('RESULT ' + json.dumps(m.{func}()), flush=True); "
+            f"import os; os._exit(0)")     # not waiting for its programs to be freed (~0.5 s)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=600, cwd=os.path.dirname(here),
                        env={**os.environ, "XLA_FLAGS": flags})

@@ -54,7 +54,9 @@ for name in sys.argv[1:]:
         out[name] = {"rc": e.code, "error": ""}
     except BaseException:
         out[name] = {"rc": 1, "error": traceback.format_exc()}
-print("SMOKE " + json.dumps(out))
+print("SMOKE " + json.dumps(out), flush=True)
+import os
+os._exit(0)      # what is left is freeing the compiled programs (measured 1.0 s): not waited for
 """
 
 
