@@ -193,7 +193,7 @@ def pytest_unconfigure(config):
     controller waits for before it prints the summary (and after 5 s execnet interrupts it
     with SIGINT: the KeyboardInterrupt warnings at the end of earlier runs). The worker's exit
     code is not the run's: the controller decides that from the reports."""
-    if os.environ.get("PYTEST_XDIST_WORKER"):
+    if hasattr(config, "workerinput"):      # an xdist worker (not a pytest a test starts)
         import sys
         sys.stdout.flush()
         sys.stderr.flush()

@@ -114,9 +114,9 @@ def test_an_estimator_without_authority_flies_the_rollout_of_adapt_none_bit_for_
     to exactly 1, so the inversion's model is the model: every signal of the rollout equals
     adapt="none"'s, bit for bit in "paper"; in "feedback" to the rounding of the model's
     constants computed from traced estimates (measured: 1.7e-15 of a signal's largest value
-    on a 15 s landing, 0 on this one). Anything the adaptive path changes besides the model (a correction, the
-    law's state, the sticks' record) shows here. (10 s: the rollouts share their programs
-    with the trim tests below.)"""
+    on a 15 s landing, 0 on this one). Anything the adaptive path changes besides the model
+    (a correction, the law's state, the sticks' record) shows here. (10 s: the feedback
+    case's rollouts share their programs with the trim tests below.)"""
     traj = je.landing_trajectory(-120.0, 0.2, 10.0)
     g = G if options["mode"] == "feedback" else je.default_gains("paper")
     a = je.simulate(traj, g, _truth(), model=P, **options)
