@@ -30,17 +30,13 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"      # the subpro
 jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
-# Python's cyclic garbage collector, collecting less often in the test processes: tracing and
-# lowering allocate millions of short-lived objects, and with the default thresholds
-# (700, 10, 10) a worker ran a full (generation-2) collection every few seconds over a heap
-# of compiled programs, ~0.3 s each (measured: tests/test_adaptation.py alone, 18 full
-# collections, the collector 6.3-6.7 s in all of 79.8 s; 79.8 -> 67-70 s with these
-# thresholds, the peak memory the same, 1.12 GB). A young collection now waits for 100000
-# allocations; the older generations keep their default ratios (CPython 3.11's generational
-# collector), so cycles are still collected. No test or library code depends on when cycles
-# are freed: only memory and timing can differ (docs/testing.md, "Timeouts, compile cache
-# and layout"). The subprocesses the tests start keep the default thresholds (the benchmark
-# smoke script sets these too).
+# Python's cyclic garbage collector collects less often in the test processes: tracing and
+# lowering allocate millions of short-lived objects, and with the default (700, 10, 10) a
+# worker ran a full collection every few seconds over its heap of compiled programs. The older
+# generations keep their default ratios, so cycles are still collected; only memory and
+# timing can differ. What was measured: docs/testing.md, "Timeouts, compile cache and layout".
+# The subprocesses the tests start keep the default thresholds (the benchmark smoke script
+# sets these too).
 GC_THRESHOLDS = (100_000, 10, 10)
 gc.set_threshold(*GC_THRESHOLDS)
 
@@ -189,10 +185,9 @@ def pytest_xdist_make_scheduler(config, log):
 def pytest_unconfigure(config):
     """An xdist worker leaves at once when its run is over: its reports, the end of its session
     and its warnings have been sent to the controller (at sessionfinish), and what is left is
-    freeing thousands of compiled programs, measured at several seconds per worker, which the
-    controller waits for before it prints the summary (and after 5 s execnet interrupts it
-    with SIGINT: the KeyboardInterrupt warnings at the end of earlier runs). The worker's exit
-    code is not the run's: the controller decides that from the reports."""
+    freeing its compiled programs, which the controller waited for before printing the
+    summary (docs/testing.md, "Timeouts, compile cache and layout", has what was measured).
+    The worker's exit code is not the run's: the controller decides that from the reports."""
     if hasattr(config, "workerinput"):      # an xdist worker (not a pytest a test starts)
         import sys
         sys.stdout.flush()
