@@ -150,7 +150,11 @@ def test_the_chunk_file_round_trips_with_its_checksum(tmp_path):
 @pytest.mark.parametrize("argv", [["--processes", "0", "--", "montecarlo", "--n", "4"],
                                   ["--processes", "2", "--", "tune"],
                                   ["--processes", "2", "--", "montecarlo", "--n", "4"],
-                                  ["--processes", "2"]])
+                                  ["--processes", "2"],
+                                  ["--processes", "2", "--grace", "-1", "--", "montecarlo",
+                                   "--campaign", "d"],
+                                  ["--processes", "2", "--grace", "nan", "--", "montecarlo",
+                                   "--campaign", "d"]])
 def test_launcher_bad_arguments_exit_2(argv):
     from jaxemu.launch import main
     try:
@@ -244,6 +248,7 @@ def test_a_campaign_records_divert_adapt_and_drift_and_refuses_another_gains_fil
 
 KILL_ARGS = ["--n", "768", "--seed", "7", "--chunk", "12"]     # 64 chunks, 32 a process
 STOP_S = 20.0          # how long the launcher may take to stop the others after one dies
+GRACE = "1"            # its --grace (default 5 s): the survivor gets SIGKILL 1 s after SIGTERM
 
 
 def _workers(launcher: int) -> dict:
@@ -282,9 +287,9 @@ def test_the_launcher_stops_the_others_when_one_dies_and_a_rerun_completes_ident
     if not os.path.isdir("/proc/self"):
         pytest.skip("finds the launcher's processes in /proc")
     d = str(tmp_path / "camp")
-    p = subprocess.Popen([sys.executable, "-m", "jaxemu.launch", "--processes", "2", "--",
-                          "montecarlo", *KILL_ARGS, "--campaign", d, "--json",
-                          str(tmp_path / "killed.json")], cwd=ROOT, env=ENV,
+    p = subprocess.Popen([sys.executable, "-m", "jaxemu.launch", "--processes", "2",
+                          "--grace", GRACE, "--", "montecarlo", *KILL_ARGS, "--campaign", d,
+                          "--json", str(tmp_path / "killed.json")], cwd=ROOT, env=ENV,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     w = {}
     try:

@@ -2,12 +2,13 @@
 jax.distributed (for tests and many-core machines; on a cluster use SLURM's `srun` or one
 command per host, see docs/campaigns.md).
 
-    python -m jaxemu.launch --processes N [--port P] -- montecarlo ARGS...
+    python -m jaxemu.launch --processes N [--port P] [--grace S] -- montecarlo ARGS...
 
 Process i runs `python -m jaxemu.montecarlo ARGS` with $JAXEMU_COORDINATOR=127.0.0.1:P,
 $JAXEMU_NUM_PROCESSES=N and $JAXEMU_PROCESS_ID=i. Process 0's output passes through; the
 others' lines are prefixed with "[process i]" on stderr. Exit status: the first non-zero one
-of the processes (0 if all succeed); one failing stops the others, as do Ctrl-C and SIGTERM. No collective is
+of the processes (0 if all succeed); one failing stops the others (SIGTERM, then SIGKILL
+after --grace seconds, default GRACE_S), as do Ctrl-C and SIGTERM. No collective is
 needed: the processes share their work through the campaign directory.
 """
 from __future__ import annotations
@@ -26,6 +27,11 @@ __all__ = ["main", "COMMANDS"]
 COMMANDS = {"montecarlo": "jaxemu.montecarlo"}
 
 
+#: Seconds the others get after SIGTERM before SIGKILL (jax.distributed's runtime catches
+#: SIGTERM and can wait on a dead peer for minutes).
+GRACE_S = 5.0
+
+
 def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -42,13 +48,15 @@ def _pump(stream, out, prefix):
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv in (["-h"], ["--help"]):
-        print("usage: python -m jaxemu.launch --processes N [--port P] -- montecarlo ARGS\n\n"
+        print("usage: python -m jaxemu.launch --processes N [--port P] [--grace S] -- "
+              "montecarlo ARGS\n\n"
               "N local processes of `python -m jaxemu.montecarlo ARGS --campaign DIR` joined "
-              "by jax.distributed on 127.0.0.1:P")
+              "by jax.distributed on 127.0.0.1:P (default: a free port). When one fails, the "
+              f"others get SIGTERM, then SIGKILL after S seconds (default {GRACE_S:g}).")
         return 0
     if "--" not in argv:
-        print("usage: python -m jaxemu.launch --processes N [--port P] -- montecarlo ARGS",
-              file=sys.stderr)
+        print("usage: python -m jaxemu.launch --processes N [--port P] [--grace S] -- "
+              "montecarlo ARGS", file=sys.stderr)
         return 2
     cut = argv.index("--")
     ap = argparse.ArgumentParser(prog="python -m jaxemu.launch",
@@ -56,6 +64,9 @@ def main(argv=None) -> int:
                                              "jax.distributed.")
     ap.add_argument("--processes", type=int, required=True, help="number of processes")
     ap.add_argument("--port", type=int, help="coordinator port on 127.0.0.1 (default: free)")
+    ap.add_argument("--grace", type=float, default=GRACE_S,
+                    help="seconds the others get after SIGTERM before SIGKILL when one fails "
+                         f"(default {GRACE_S:g})")
     a = ap.parse_args(argv[:cut])
     rest = argv[cut + 1:]
     if a.processes < 1:
@@ -70,6 +81,9 @@ def main(argv=None) -> int:
     if "--campaign" not in rest:
         print("error: several processes share their work through --campaign DIR",
               file=sys.stderr)
+        return 2
+    if not 0 <= a.grace <= 3600:           # NaN fails too
+        print(f"error: --grace must be 0..3600 seconds, got {a.grace}", file=sys.stderr)
         return 2
     port = a.port or _free_port()
     procs, pumps = [], []
@@ -88,27 +102,22 @@ def main(argv=None) -> int:
         procs.append(p)
         pumps.append(t)
 
-    codes = _supervise(procs)
+    codes = _supervise(procs, a.grace)
     for t in pumps:
         t.join(timeout=5)
     first = next((c for c in codes if c != 0), 0)
     return first if first >= 0 else 128 - first          # a signal N: 128 + N, as a shell
 
 
-#: Seconds the others get after SIGTERM before SIGKILL (jax.distributed's runtime catches
-#: SIGTERM and can wait on a dead peer for minutes).
-GRACE_S = 5.0
-
-
-def _supervise(procs) -> list:
+def _supervise(procs, grace: float = GRACE_S) -> list:
     """Wait for every process; when one fails (or on SIGTERM / Ctrl-C), SIGTERM the rest and
-    SIGKILL whatever is still running GRACE_S later. The processes' exit codes, the first
-    failure first."""
+    SIGKILL whatever is still running `grace` seconds later. The processes' exit codes, the
+    first failure first."""
     order, deadline = [], [None]
 
     def stop(signum=None, frame=None):
         if deadline[0] is None:
-            deadline[0] = time.monotonic() + GRACE_S
+            deadline[0] = time.monotonic() + grace
             for p in procs:
                 if p.poll() is None:
                     p.terminate()
@@ -129,7 +138,7 @@ def _supervise(procs) -> list:
         stop()
         for p in procs:
             try:
-                p.wait(timeout=GRACE_S)
+                p.wait(timeout=grace)
             except subprocess.TimeoutExpired:
                 p.kill()
     finally:
