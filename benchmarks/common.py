@@ -15,7 +15,10 @@ def machine() -> dict:
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpus": os.cpu_count(), "jax": jax.__version__, "backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()], "x64": bool(jax.config.jax_enable_x64),
-            "xla_flags": os.environ.get("XLA_FLAGS", "")}
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            # True in the test suite's smoke runs (tests/conftest.py), False by default
+            "disable_most_optimizations": bool(
+                jax.config.read("jax_disable_most_optimizations"))}
 
 
 def timed(fn, *args, repeat: int = 3):

@@ -10,6 +10,13 @@ import tempfile
 #: run is not changed (docs/testing.md, "Suite time").
 TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+#: And with most of XLA's optimisations off (`jax_disable_most_optimizations`: LLVM at O0, no
+#: expensive passes), for every test process and, through the environment, the subprocesses:
+#: a program compiles about a quarter faster and runs slower; the results agree to rounding.
+#: Unoptimised code does not give two programs of the same arithmetic the same last bits, so
+#: the checks that claim that run under the compiler users run (`optimizing_compiler` below).
+#: What was measured: docs/testing.md, "Suite time".
+os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 import numpy as np
@@ -29,6 +36,7 @@ os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"      # the subprocesses too
 jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_disable_most_optimizations", True)
 
 # Python's cyclic garbage collector collects less often in the test processes: tracing and
 # lowering allocate millions of short-lived objects, and with the default (700, 10, 10) a
@@ -43,20 +51,23 @@ gc.set_threshold(*GC_THRESHOLDS)
 
 def run_with_default_compiler(module: str, func: str) -> dict:
     """`func()` of the test module `module` (tests/<module>.py) run in a child interpreter that
-    compiles with XLA's default flags (this run's TEST_XLA_FLAGS removed): for the checks that
-    hold bit for bit only under the compiler users run. `func` returns a JSON-able dict, which
-    comes back; a failing child raises AssertionError with its stderr."""
+    compiles with XLA's default flags and optimisations (this run's TEST_XLA_FLAGS and
+    JAX_DISABLE_MOST_OPTIMIZATIONS removed): for the checks that hold bit for bit only under
+    the code generator users run (the `optimizing_compiler` marker keeps the test flags).
+    `func` returns a JSON-able dict, which comes back; a failing child raises AssertionError
+    with its stderr."""
     import json
     import subprocess
     import sys
     flags = os.environ.get("XLA_FLAGS", "").replace(TEST_XLA_FLAGS, "").strip()
+    env = {k: v for k, v in os.environ.items() if k != "JAX_DISABLE_MOST_OPTIMIZATIONS"}
     here = os.path.dirname(os.path.abspath(__file__))
     code = (f"import json, sys; sys.path.insert(0, {here!r}); import {module} as m; "
             f"print('RESULT ' + json.dumps(m.{func}()), flush=True); "
             f"import os; os._exit(0)")     # not waiting for its programs to be freed (~0.5 s)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=600, cwd=os.path.dirname(here),
-                       env={**os.environ, "XLA_FLAGS": flags})
+                       env={**env, "XLA_FLAGS": flags})
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     assert r.returncode == 0 and lines, r.stderr[-3000:]
     return json.loads(lines[-1][len("RESULT "):])
@@ -66,6 +77,35 @@ def lapack_calls(hlo: str) -> list[str]:
     """The LAPACK custom calls of a lowered program's text (`jax.jit(f).lower(...).as_text()`);
     each line carries its `num_batch_dims` (batched ones were seen to deadlock the CPU pool)."""
     return [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
+
+
+#: Whether the programs compiled now are optimised (a one-element list: set by the hook below)
+_OPTIMISING = [False]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """A test marked `optimizing_compiler` (its check holds bit for bit only under the compiler
+    users run) compiles with XLA's optimisations on, as outside the tests; its fixtures too
+    (this runs before they are set up). Each switch between marked and unmarked tests clears
+    JAX's in-memory caches (`jax.clear_caches()`): the flag is not part of their keys (it is
+    of the persistent cache's), and a program compiled under the other setting was measured
+    to be reused. So no test mixes programs of the two settings."""
+    marked = item.get_closest_marker("optimizing_compiler") is not None
+    if marked != _OPTIMISING[0]:
+        jax.clear_caches()
+        jax.config.update("jax_disable_most_optimizations", not marked)
+        _OPTIMISING[0] = marked
+
+
+def pytest_collection_modifyitems(config, items):
+    """In each module, the `optimizing_compiler` tests first (in their order), so that a
+    worker switches compilers twice per such module (hook above), not at each test."""
+    order = {}
+    for i, item in enumerate(items):
+        order.setdefault(item.module.__name__, len(order))
+    items.sort(key=lambda it: (order[it.module.__name__],
+                               it.get_closest_marker("optimizing_compiler") is None))
 
 
 @pytest.fixture

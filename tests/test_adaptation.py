@@ -108,6 +108,7 @@ def test_freezing_engages_on_a_hover_without_excitation():
     dict(mode="feedback", reference="spacecraft", inversion="coupled"),
     dict(mode="paper", inversion="linear"),
 ])
+@pytest.mark.optimizing_compiler       # two programs to 5e-15 (conftest.py)
 def test_an_estimator_without_authority_flies_the_rollout_of_adapt_none_bit_for_bit(options):
     """adapt="parameters" with a prior variance p0 = 1e-300 runs the whole estimator (filters,
     regressor, freezing rule, information, solve, projection) but its prior pins the estimates
@@ -133,6 +134,7 @@ def test_an_estimator_without_authority_flies_the_rollout_of_adapt_none_bit_for_
     assert float(jnp.max(jnp.abs(c.z_h - a.z_h))) > 1e-3
 
 
+@pytest.mark.optimizing_compiler       # arrays the optimising compiler wrote, to 1e-12
 def test_the_golden_rollout_of_the_code_before_adaptation_is_reproduced():
     # tests/data/adapt_none_golden.npz was written by the commit before adaptation existed
     # (50c77cc) with tests/data/make_adapt_none_golden.py: a gusty feedback landing, float64

@@ -29,6 +29,7 @@ def _exact_least_norm(m0, n, p, dt=0.01):
     return np.linalg.pinv(G) @ (-np.linalg.matrix_power(M, n) @ m0)
 
 
+@pytest.mark.optimizing_compiler       # exact zeros between two programs (conftest.py)
 @pytest.mark.parametrize("dims, n, saturate", [(2, 1, True), (2, 2, True), (2, 5, True),
                                                (2, 12, True), (3, 5, True), (2, 2, False)])
 def test_after_the_horizon_the_actuator_is_on_the_state_the_inversion_assumes(x64, dims, n,

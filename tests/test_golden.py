@@ -26,6 +26,9 @@ PREFIX = {"rollouts": ("paper-", "literal-", "feedback-"), "divert": ("divert.",
           "adapt": ("adapt-",), "gusts": ("gusts.",), "mc": ("mc.",), "ident": ("ident.",),
           "tune": ("tune.",)}
 TOL = {"ident": 1e-10}          # see the module docstring; every other group 1e-12
+#: The groups that hold 1e-12 only under the optimising compiler that wrote the arrays (the
+#: tests' unoptimised one: f1 1.0e-11 N off in each), run under it (conftest.py)
+OPTIMISED = ("rollouts", "adapt", "gusts")
 
 
 def _compare(new: dict, group: str):
@@ -47,7 +50,8 @@ def _compare(new: dict, group: str):
         assert np.all(diff <= tol), (k, float(diff.max()))
 
 
-@pytest.mark.parametrize("group", sorted(GROUPS))
+@pytest.mark.parametrize("group", [pytest.param(g, marks=pytest.mark.optimizing_compiler)
+                                   if g in OPTIMISED else g for g in sorted(GROUPS)])
 def test_public_calls_equal_the_pre_redesign_golden(group, x64):
     _compare(GROUPS[group](), group)
 

@@ -119,8 +119,12 @@ def test_3d_extras_in_their_ranges_vary_and_matter(runs):
     assert p90(spread, "max_epsi") > 1.03 * p90(nominal, "max_epsi")
 
 
-def test_chunk_size_does_not_matter(runs):
-    a = runs["3d"]
+@pytest.mark.optimizing_compiler
+def test_chunk_size_does_not_matter():
+    """Bit for bit across chunk sizes: three programs of the same arithmetic, all compiled
+    here (under the optimising compiler, conftest.py; unoptimised code differs in the last
+    bits between them), `runs["3d"]` among them again."""
+    a = monte_carlo(jax.random.PRNGKey(11), 16, G3, dist=SHORT3, chunk=CHUNK)
     b = monte_carlo(jax.random.PRNGKey(11), 16, G3, dist=SHORT3, chunk=16)
     c = monte_carlo(jax.random.PRNGKey(11), 8, G3, dist=SHORT3, first=4, chunk=CHUNK)
     assert a.info["chunk"] == CHUNK and b.info["chunk"] == 16

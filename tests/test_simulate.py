@@ -253,6 +253,7 @@ def test_spacecraft_reference_option_removes_the_guidance_deviation(params, mode
     assert float(opt.max_ephi) < 0.3 * float(base.max_ephi)
 
 
+@pytest.mark.optimizing_compiler       # rtol 1e-12 between two programs (conftest.py)
 @pytest.mark.parametrize("mode", ["paper", "feedback"])
 def test_streaming_errors_equal_tracking_errors_and_differentiate(x64, params, mode):
     tr = je.landing_trajectory(np.array([-15.0, -25.0]), np.array([0.3, -0.2]), np.array([3.0, 2.5]))
