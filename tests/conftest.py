@@ -95,6 +95,10 @@ def pytest_runtest_setup(item):
     if marked != _OPTIMISING[0]:
         jax.clear_caches()
         jax.config.update("jax_disable_most_optimizations", not marked)
+        if marked:                              # and the subprocesses it starts
+            os.environ.pop("JAX_DISABLE_MOST_OPTIMIZATIONS", None)
+        else:
+            os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
         _OPTIMISING[0] = marked
 
 
@@ -102,10 +106,27 @@ def pytest_collection_modifyitems(config, items):
     """In each module, the `optimizing_compiler` tests first (in their order), so that a
     worker switches compilers twice per such module (hook above), not at each test."""
     order = {}
-    for i, item in enumerate(items):
-        order.setdefault(item.module.__name__, len(order))
-    items.sort(key=lambda it: (order[it.module.__name__],
+    for item in items:
+        order.setdefault(item.nodeid.split("::")[0], len(order))
+        if item.get_closest_marker("optimizing_compiler") is not None:
+            _check_fixture_scopes(item)
+    items.sort(key=lambda it: (order[it.nodeid.split("::")[0]],
                                it.get_closest_marker("optimizing_compiler") is None))
+
+
+#: The wider-scoped fixtures an `optimizing_compiler` test may use: they hold no results of
+#: compiled programs (a wider fixture built by a marked test would hand optimised results to
+#: unmarked tests, and the reverse)
+_SHARED_OK = {"params", "tmp_path_factory", "worker_id", "testrun_uid", "monkeypatch"}
+
+
+def _check_fixture_scopes(item):
+    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+    wide = sorted(n for n, d in defs.items()
+                  if d and d[-1].scope != "function" and n not in _SHARED_OK)
+    if wide:
+        raise pytest.UsageError(f"{item.nodeid} is marked optimizing_compiler but uses the "
+                                f"{'/'.join(wide)} fixture(s) of a wider scope (conftest.py)")
 
 
 @pytest.fixture
@@ -272,14 +293,16 @@ if _CENSUS:
         _lg.addHandler(_census)
         _lg.propagate = False                      # not printed: the census file has it
 
-    @pytest.hookimpl(tryfirst=True)
-    def pytest_runtest_setup(item):
+    # named apart: a second module-level `pytest_runtest_setup` would replace the compiler
+    # switch's above
+    @pytest.hookimpl(tryfirst=True, specname="pytest_runtest_setup")
+    def _census_setup(item):
         _census.test = item.nodeid + "::setup"
 
-    @pytest.hookimpl(tryfirst=True)
-    def pytest_runtest_call(item):
+    @pytest.hookimpl(tryfirst=True, specname="pytest_runtest_call")
+    def _census_call(item):
         _census.test = item.nodeid + "::call"
 
-    @pytest.hookimpl(tryfirst=True)
-    def pytest_runtest_teardown(item):
+    @pytest.hookimpl(tryfirst=True, specname="pytest_runtest_teardown")
+    def _census_teardown(item):
         _census.test = item.nodeid + "::teardown"

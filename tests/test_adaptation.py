@@ -116,8 +116,8 @@ def test_an_estimator_without_authority_flies_the_rollout_of_adapt_none_bit_for_
     adapt="none"'s, bit for bit in "paper"; in "feedback" to the rounding of the model's
     constants computed from traced estimates (measured: 1.7e-15 of a signal's largest value
     on a 15 s landing, 0 on this one). Anything the adaptive path changes besides the model
-    (a correction, the law's state, the sticks' record) shows here. (10 s: the feedback
-    case's rollouts share their programs with the trim tests below.)"""
+    (a correction, the law's state, the sticks' record) shows here. Under the optimising
+    compiler (conftest.py): unoptimised, the two differ by up to 1.1e-15."""
     traj = je.landing_trajectory(-120.0, 0.2, 10.0)
     g = G if options["mode"] == "feedback" else je.default_gains("paper")
     a = je.simulate(traj, g, _truth(), model=P, **options)

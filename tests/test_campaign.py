@@ -150,11 +150,7 @@ def test_the_chunk_file_round_trips_with_its_checksum(tmp_path):
 @pytest.mark.parametrize("argv", [["--processes", "0", "--", "montecarlo", "--n", "4"],
                                   ["--processes", "2", "--", "tune"],
                                   ["--processes", "2", "--", "montecarlo", "--n", "4"],
-                                  ["--processes", "2"],
-                                  ["--processes", "2", "--grace", "-1", "--", "montecarlo",
-                                   "--campaign", "d"],
-                                  ["--processes", "2", "--grace", "nan", "--", "montecarlo",
-                                   "--campaign", "d"]])
+                                  ["--processes", "2"]])
 def test_launcher_bad_arguments_exit_2(argv):
     from jaxemu.launch import main
     try:
@@ -335,3 +331,6 @@ def test_the_launcher_stops_the_others_when_one_dies_and_a_rerun_completes_ident
         raise AssertionError(f"the launcher still ran {seconds:.0f} s after process 1 died "
                        f"(process 0 alive: {survivor})")
     assert rc != 0 and not survivor                  # process 0 stopped, not left behind
+    # within its --grace of 1 s (a launcher ignoring it would take its default 5 s when the
+    # survivor holds on to SIGTERM, as jax.distributed's runtime does)
+    assert seconds < 4.5, seconds

@@ -27,7 +27,8 @@ PREFIX = {"rollouts": ("paper-", "literal-", "feedback-"), "divert": ("divert.",
           "tune": ("tune.",)}
 TOL = {"ident": 1e-10}          # see the module docstring; every other group 1e-12
 #: The groups that hold 1e-12 only under the optimising compiler that wrote the arrays (the
-#: tests' unoptimised one: f1 1.0e-11 N off in each), run under it (conftest.py)
+#: tests' unoptimised one: f1 1.02e-11 N off in each, against 1e-12 x max(1, |f1|)), run
+#: under it (conftest.py)
 OPTIMISED = ("rollouts", "adapt", "gusts")
 
 

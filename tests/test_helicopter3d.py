@@ -81,9 +81,10 @@ def in_the_plane_cases():
 
 @pytest.fixture(scope="module")
 def in_the_plane():
-    """The cases under the compiler users run: the suite's own XLA flags (tests/conftest.py,
-    TEST_XLA_FLAGS: the legacy emitters, faster to compile) round the two programs apart in
-    the last bit, the default compiler does not."""
+    """The cases under the compiler users run, in a child interpreter without the suite's
+    compiler settings (tests/conftest.py: TEST_XLA_FLAGS and JAX_DISABLE_MOST_OPTIMIZATIONS):
+    the legacy emitters round the two programs apart in the last bit, the default compiler
+    does not."""
     from conftest import run_with_default_compiler
     return run_with_default_compiler("test_helicopter3d", "in_the_plane_cases")
 

@@ -8,7 +8,7 @@ Process i runs `python -m jaxemu.montecarlo ARGS` with $JAXEMU_COORDINATOR=127.0
 $JAXEMU_NUM_PROCESSES=N and $JAXEMU_PROCESS_ID=i. Process 0's output passes through; the
 others' lines are prefixed with "[process i]" on stderr. Exit status: the first non-zero one
 of the processes (0 if all succeed); one failing stops the others (SIGTERM, then SIGKILL
-after --grace seconds, default GRACE_S), as do Ctrl-C and SIGTERM. No collective is
+after --grace S seconds, 0..3600, default 5), as do Ctrl-C and SIGTERM. No collective is
 needed: the processes share their work through the campaign directory.
 """
 from __future__ import annotations
@@ -52,7 +52,8 @@ def main(argv=None) -> int:
               "montecarlo ARGS\n\n"
               "N local processes of `python -m jaxemu.montecarlo ARGS --campaign DIR` joined "
               "by jax.distributed on 127.0.0.1:P (default: a free port). When one fails, the "
-              f"others get SIGTERM, then SIGKILL after S seconds (default {GRACE_S:g}).")
+              f"others get SIGTERM, then SIGKILL after S seconds (0..3600, default "
+              f"{GRACE_S:g}).")
         return 0
     if "--" not in argv:
         print("usage: python -m jaxemu.launch --processes N [--port P] [--grace S] -- "
@@ -65,8 +66,8 @@ def main(argv=None) -> int:
     ap.add_argument("--processes", type=int, required=True, help="number of processes")
     ap.add_argument("--port", type=int, help="coordinator port on 127.0.0.1 (default: free)")
     ap.add_argument("--grace", type=float, default=GRACE_S,
-                    help="seconds the others get after SIGTERM before SIGKILL when one fails "
-                         f"(default {GRACE_S:g})")
+                    help="seconds (0..3600) the others get after SIGTERM before SIGKILL when "
+                         f"one fails (default {GRACE_S:g})")
     a = ap.parse_args(argv[:cut])
     rest = argv[cut + 1:]
     if a.processes < 1:
@@ -136,9 +137,9 @@ def _supervise(procs, grace: float = GRACE_S) -> list:
             time.sleep(0.1)
     except KeyboardInterrupt:
         stop()
-        for p in procs:
+        for p in procs:                     # one deadline for all of them
             try:
-                p.wait(timeout=grace)
+                p.wait(timeout=max(0.0, deadline[0] - time.monotonic()))
             except subprocess.TimeoutExpired:
                 p.kill()
     finally:
