@@ -12,10 +12,11 @@ TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 #: And with most of XLA's optimisations off (`jax_disable_most_optimizations`: LLVM at O0, no
 #: expensive passes), for every test process and, through the environment, the subprocesses:
-#: a program compiles about a quarter faster and runs slower; the results agree to rounding.
-#: Unoptimised code does not give two programs of the same arithmetic the same last bits, so
-#: the checks that claim that run under the compiler users run (`optimizing_compiler` below).
-#: What was measured: docs/testing.md, "Suite time".
+#: with the legacy emitters, XLA compiles a program in about half the time (0.44-0.66 s
+#: against 1.00-1.35 s for a planar feedback rollout) and runs it 2-3x slower; the results
+#: agree to rounding. Unoptimised code does not give two programs of the same arithmetic the
+#: same last bits, so the checks that claim that run under the compiler users run
+#: (`optimizing_compiler` below). Measured: docs/testing.md, "The compiler the tests use".
 os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
 
 import jax  # noqa: E402  (after XLA_FLAGS)
