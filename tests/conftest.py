@@ -80,10 +80,6 @@ def lapack_calls(hlo: str) -> list[str]:
     return [ln for ln in hlo.splitlines() if "custom_call @lapack" in ln]
 
 
-#: Whether the programs compiled now are optimised (a one-element list: set by the hook below)
-_OPTIMISING = [False]
-
-
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):
     """A test marked `optimizing_compiler` (its check holds bit for bit only under the compiler
@@ -93,14 +89,13 @@ def pytest_runtest_setup(item):
     of the persistent cache's), and a program compiled under the other setting was measured
     to be reused. So no test mixes programs of the two settings."""
     marked = item.get_closest_marker("optimizing_compiler") is not None
-    if marked != _OPTIMISING[0]:
+    if marked == jax.config.read("jax_disable_most_optimizations"):     # a switch
         jax.clear_caches()
         jax.config.update("jax_disable_most_optimizations", not marked)
         if marked:                              # and the subprocesses it starts
             os.environ.pop("JAX_DISABLE_MOST_OPTIMIZATIONS", None)
         else:
             os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
-        _OPTIMISING[0] = marked
 
 
 def pytest_collection_modifyitems(config, items):
@@ -118,7 +113,7 @@ def pytest_collection_modifyitems(config, items):
 #: The wider-scoped fixtures an `optimizing_compiler` test may use: they hold no results of
 #: compiled programs (a wider fixture built by a marked test would hand optimised results to
 #: unmarked tests, and the reverse)
-_SHARED_OK = {"params", "tmp_path_factory", "worker_id", "testrun_uid", "monkeypatch"}
+_SHARED_OK = {"params", "tmp_path_factory", "worker_id", "testrun_uid"}
 
 
 def _check_fixture_scopes(item):
